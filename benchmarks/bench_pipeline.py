@@ -7,17 +7,21 @@ For each, in one process:
 * **stages**: `cfest.pipeline.run_estimate` timed per stage through its
   progress callback (read = scan + decode, align, filter = both contact
   passes' reconstruction, estimate = both passes' eq. 25), then
-  `cfest.outputs.write_table` (Parquet) and `cfest.recording.write_recording`.
-  End to end is run_estimate + write_table, what ``cfest estimate -o x.parquet``
-  does after loading the model; for the biped the real command is timed too.
+  `cfest.outputs.write_table` (Parquet). End to end is run_estimate +
+  write_table, what ``cfest estimate -o x.parquet`` does after loading the
+  model (it reads no reference channels: force sensors, desired forces, ground
+  truth); for the biped the real command is timed too. Then
+  `cfest.recording.write_recording` (record), on an estimate that read the
+  reference channels, as ``cfest estimate --rrd`` does.
 * **peak memory**: the resident-set high-water mark above the resident size
   at the start, reset at each stage boundary (Linux ``/proc/self/clear_refs``;
   elsewhere only the whole run's ``ru_maxrss``). Chosen over tracemalloc
   because it costs nothing (same run as the times), and counts what
   tracemalloc misses: pinocchio's, zstd's and the allocator's native memory.
   Forked estimate workers are reported apart (their ``ru_maxrss``, which also
-  counts the pages they share with the parent). It is divided by the size of
-  the decoded arrays (every field and stamp of every stream `read_log` returns).
+  counts the pages they share with the parent). The peak of the end-to-end
+  stages is divided by the size of the decoded arrays (every field and stamp of
+  every stream `read_log` returns for the estimate).
 * **I/O floor**: iterating, with the mcap library, the raw records of the
   topics the estimate reads (`cfest.pipeline.needed_topics`), decoding nothing.
 * **naive pipeline**: per-message decoding into Python objects (rosbags'
@@ -70,6 +74,7 @@ from cfest.references import reference_acceleration
 from cfest.timerange import crop_signals
 
 STAGES = ("read", "align", "filter", "estimate", "write", "record")
+ESTIMATE = EstimateOptions(references=False)  # what `cfest estimate -o x.parquet` reads
 CLEAR_REFS = Path("/proc/self/clear_refs")
 
 
@@ -201,12 +206,21 @@ def naive_filter_and_estimate(result: EstimateResult, seconds: float) -> dict[st
 
 
 def run_fast(log: BenchLog, folder: Path, record: bool) -> tuple[StageClock, EstimateResult]:
-    """The estimate, its Parquet table and its recording, timed per stage."""
+    """The estimate and its Parquet table, timed per stage, then its recording.
+
+    End to end is what ``cfest estimate -o x.parquet`` does: it reads no
+    reference channels (`ESTIMATE`). The recording shows them, so it is timed on
+    an estimate that read them, as ``cfest estimate --rrd`` does; its stage is
+    the recording alone.
+    """
     memory = Memory()
     clock = StageClock(memory)
-    result = run_estimate(log.path, log.robot, EstimateOptions(), progress=clock)
+    result = run_estimate(log.path, log.robot, ESTIMATE, progress=clock)
     clock.time("write", lambda: write_table(folder / f"{log.name}.parquet", result, overwrite=True))
     if record:
+        del result
+        result = run_estimate(log.path, log.robot, EstimateOptions(references=True))
+        clock.memory.reset()
         clock.time("record", lambda: write_recording(folder / f"{log.name}.rrd", result))
     children = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss * 1024
     clock.peak["workers"] = children
@@ -224,7 +238,7 @@ def cli_seconds(log: BenchLog, folder: Path) -> float:
 
 
 def bench(log: BenchLog, slice_s: float, folder: Path, record: bool, cli: bool) -> dict[str, Any]:
-    required, optional = needed_topics(log.robot, EstimateOptions())
+    required, optional = needed_topics(log.robot, ESTIMATE)
     with log.path.open("rb") as f:
         present = {c.topic for c in make_reader(f).get_summary().channels.values()}
     topics = [t for t in [*required, *optional] if t in present]
@@ -243,7 +257,7 @@ def bench(log: BenchLog, slice_s: float, folder: Path, record: bool, cli: bool) 
         + 2 * scale * (parts["filterpy_joints"] + parts["base_motion"] + parts["dense_eq25"])
         + s["write"]
     )
-    peak = max(v for k, v in clock.peak.items() if k != "workers")
+    peak = max(v for k, v in clock.peak.items() if k not in ("workers", "record"))
     figures = {
         "log": log.name,
         "path": str(log.path),

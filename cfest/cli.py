@@ -150,6 +150,7 @@ def estimate(
         contacts=tuple(c.strip() for c in contacts.split(",")) if contacts else None,
         contact_source=contact_source,
         salvage=salvage,  # type: ignore[arg-type]
+        references=rrd is not None,  # the table and the MCAP show the estimate only
     )
     with progress_reporter() as report:
         result = run_estimate(log, model, options, progress=report)

@@ -1,9 +1,10 @@
 """Batched contact-point kinematics: `cfest.model.contact_point_kinematics` for many samples.
 
-One pinocchio pass per sample (``computeJointJacobiansTimeVariation``) gives
-the world-frame joint Jacobian ``J_w`` (spatial velocities at the world
-origin) and its time derivative; the contact-point quantities follow by
-vectorized algebra, only for the contacts and columns a caller asks for.
+The world-frame joint Jacobian ``J_w`` (spatial velocities at the world
+origin, pinocchio's ``data.J``) and its time derivative come from one
+vectorized pass over the kinematic tree for the whole batch
+(`cfest.world_kinematics`); the contact-point quantities follow by vectorized
+algebra, only for the contacts and columns a caller asks for.
 
 For a contact whose frame (a ball's centre, or a point foot) is at ``c``, the
 ground point is ``p = c - r e_z`` (r = 0 for a point foot). With ``J_w``
@@ -26,6 +27,7 @@ import pinocchio as pin
 
 from cfest.errors import UsageError
 from cfest.model import RobotModel
+from cfest.world_kinematics import kinematic_tree, world_kinematics
 
 
 def support_masks(robot: RobotModel) -> np.ndarray:
@@ -143,11 +145,12 @@ def contact_kinematics(
 ) -> ContactKinematics:
     """Kinematics of a batch of samples (see the module docstring).
 
-    One pinocchio pass per sample (``computeJointJacobiansTimeVariation``, or
-    ``computeJointJacobians`` without `rates`) and one placement per contact
-    frame (and the base frame of a non-free-flyer), written straight into
-    preallocated arrays: ~3.5 us a sample on the planar biped, where a full
-    ``updateFramePlacements`` and per-sample copies cost ~5.
+    The world Jacobians, their rates and the contact (and, for a non-free-flyer,
+    base) frame positions come from one vectorized pass over the kinematic tree
+    (`cfest.world_kinematics`). A model with a joint that pass does not cover
+    takes one pinocchio call per sample (``computeJointJacobiansTimeVariation``,
+    or ``computeJointJacobians`` without `rates`, and ``updateFramePlacement``),
+    with the same result.
 
     Args:
         robot: The model.
@@ -156,28 +159,15 @@ def contact_kinematics(
         rates: Also compute the Jacobian's time derivative (needed for
             `ContactKinematics.contact_drift`); without it that field is None.
     """
-    model, data = robot.model, data if data is not None else robot.data()
-    b, nv, free = len(q), robot.nv, robot.is_free_flyer
+    free = robot.is_free_flyer
     frames = [*robot.contact_frames, *([] if free else [robot.base_frame])]
-    jw = np.empty((b, 6, nv))
-    djw = np.empty((b, 6, nv)) if rates else None
-    placed = np.empty((b, len(frames), 3))
-    place = pin.updateFramePlacement
-    if rates:
-        step = pin.computeJointJacobiansTimeVariation
-        for k in range(b):
-            djw[k] = step(model, data, q[k], v[k])  # type: ignore[index]
-            jw[k] = data.J
-            row = placed[k]
-            for i, f in enumerate(frames):
-                row[i] = place(model, data, f).translation
+    tree = kinematic_tree(robot.model)
+    if tree is not None:
+        joint = np.array([robot.model.frames[f].parentJoint for f in frames])
+        offset = np.array([robot.model.frames[f].placement.translation for f in frames])
+        jw, djw, placed = world_kinematics(tree, q, v if rates else None, joint, offset)
     else:
-        jacobians = pin.computeJointJacobians
-        for k in range(b):
-            jw[k] = jacobians(model, data, q[k])
-            row = placed[k]
-            for i, f in enumerate(frames):
-                row[i] = place(model, data, f).translation
+        jw, djw, placed = _pinocchio_pass(robot, q, v, data, frames, rates)
     n_contacts = len(robot.contact_frames)
     origin = np.array(q[:, :3], dtype=float) if free else placed[:, n_contacts]
     return ContactKinematics(
@@ -189,3 +179,23 @@ def contact_kinematics(
         robot.contact_radius,
         support_masks(robot),
     )
+
+
+def _pinocchio_pass(robot, q, v, data, frames, rates):
+    """`world_kinematics` by one pinocchio call per sample, for joints it does not cover."""
+    model, data = robot.model, data if data is not None else robot.data()
+    b, nv = len(q), robot.nv
+    jw = np.empty((b, 6, nv))
+    djw = np.empty((b, 6, nv)) if rates else None
+    placed = np.empty((b, len(frames), 3))
+    place = pin.updateFramePlacement
+    for k in range(b):
+        if rates:
+            djw[k] = pin.computeJointJacobiansTimeVariation(model, data, q[k], v[k])
+            jw[k] = data.J
+        else:
+            jw[k] = pin.computeJointJacobians(model, data, q[k])
+        row = placed[k]
+        for i, f in enumerate(frames):
+            row[i] = place(model, data, f).translation
+    return jw, djw, placed

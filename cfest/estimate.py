@@ -53,7 +53,7 @@ __all__ = [
     "rnea_batch",
 ]
 
-CHUNK = 1024  # samples per batch: bounds memory (2 * 6 * nv floats a sample)
+CHUNK = 8192  # samples per batch: bounds memory (2 * 6 * nv floats a sample)
 
 
 def _solve_small(A: np.ndarray, rhs: np.ndarray) -> np.ndarray:
@@ -254,13 +254,20 @@ def build_estimate(
     method: str = "paper",
     extra: dict[str, Any] | None = None,
 ) -> ForceEstimate:
-    """Assemble a `ForceEstimate` from the solutions of consecutive chunks."""
+    """Assemble a `ForceEstimate` from the solutions of consecutive chunks.
+
+    `parts` is emptied: each field is joined and its pieces let go before the
+    next, so the estimate is never held twice.
+    """
     if touchdown is None:
         touchdown = touchdown_windows(contact, state.stamp_ns, robot.config.windows.touchdown_s)
-    cat = {
-        key: np.concatenate([getattr(p, key) for p in parts])
-        for key in (f.name for f in fields(ContactSolution))
-    }
+    pieces = [{f.name: getattr(p, f.name) for f in fields(ContactSolution)} for p in parts]
+    parts.clear()
+    cat = {}
+    for key in (f.name for f in fields(ContactSolution)):
+        cat[key] = np.concatenate([p.pop(key) for p in pieces])
+    force = cat["force"]
+    force[~cat["observable"]] = np.nan
     metadata = {
         "equation": {"paper": "Zhang et al., eq. (25)"}.get(method, method),
         "n_base": robot.n_base,
@@ -279,7 +286,7 @@ def build_estimate(
         contact_names=robot.config.contact_names,
         total_force_world=cat["total_force"],
         total_moment_world=cat["total_moment"],
-        contact_force_world=np.where(cat["observable"][..., None], cat["force"], np.nan),
+        contact_force_world=force,
         observable=cat["observable"],
         split_force_world=cat["split_force"],
         contact=contact,

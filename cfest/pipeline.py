@@ -6,13 +6,14 @@
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Literal
 
 import numpy as np
 
 from cfest.align import align, alignment_notes
+from cfest.config import RobotConfig, TopicsConfig
 from cfest.contact_state import (
     contact_from_switches,
     detect_contact,
@@ -52,6 +53,9 @@ class EstimateOptions:
         contacts: Contacts to report (None: all).
         contact_source: ``auto`` (switches when logged, else detected), ``switch`` or ``detect``.
         salvage: Recover the readable prefix of a truncated log.
+        references: Also read the channels the estimate does not use but scores
+            and recordings show: force sensors, desired forces and ground truth.
+            ``cfest estimate`` without ``--rrd`` leaves them unread.
     """
 
     method: Method = "paper"
@@ -62,6 +66,7 @@ class EstimateOptions:
     contacts: tuple[str, ...] | None = None
     contact_source: Literal["auto", "switch", "detect"] = "auto"
     salvage: bool = False
+    references: bool = True
 
 
 @dataclass(frozen=True, slots=True)
@@ -116,12 +121,14 @@ def run_estimate(
     forces = _estimate(robot, signals, state, candidate, swing, options, report)
     refined = refine_contact(candidate, forces, weight=robot.weight)
     state_changes = not np.array_equal(refined, contact)  # the state was filtered with `contact`
-    if state_changes:
-        state = reconstruct_state(signals, robot, refined)
-        report("filter", 1.0)
-        if options.swing_acc != "reference":  # the commands alone do not depend on the state
-            swing = _swing_acceleration(signals, robot, state, options)
     if state_changes or not np.array_equal(refined, candidate):  # the forces used `candidate`
+        del forces  # a long log's first estimate and state are let go before the second
+        if state_changes:
+            del state
+            state = reconstruct_state(signals, robot, refined)
+            report("filter", 1.0)
+            if options.swing_acc != "reference":  # the commands alone do not depend on the state
+                swing = _swing_acceleration(signals, robot, state, options)
         forces = _estimate(robot, signals, state, refined, swing, options, report)
     forces = select_contacts(forces, options.contacts)
     if signals.segments is not None and len(signals.segments) > 1:
@@ -151,7 +158,7 @@ def read_signals(
     report("align", 0.0)
     if log.salvaged:
         notes.append(f"salvaged: {log.salvaged}")
-    signals = align(log, config, robot.joint_names)
+    signals = align(log, aligned_config(config, options), robot.joint_names)
     notes.extend(alignment_notes(signals))
     del log  # the decoded streams: the aligned copies are all that is used from here
     signals = crop_signals(signals, options.start_s, options.end_s)
@@ -182,8 +189,26 @@ def needed_topics(robot: RobotModel, options: EstimateOptions) -> tuple[list[str
                 "(a sensor_msgs/JointState with efforts) in the robot config"
             )
         required.append(t.joint_efforts)
-    optional = [topic for topic in config_topics(robot.config) if topic not in required]
+    used = config_topics(aligned_config(robot.config, options))
+    optional = [topic for topic in used if topic not in required]
     return required, optional
+
+
+def aligned_config(config: RobotConfig, options: EstimateOptions) -> RobotConfig:
+    """The config with only the topics to read: without references, none of them."""
+    if options.references:
+        return config
+    t = config.topics
+    efforts = t.joint_efforts if options.method != "paper" else None
+    topics = TopicsConfig(
+        joint_states=t.joint_states,
+        imu=t.imu,
+        joint_commands=t.joint_commands,
+        command_joints=t.command_joints,
+        joint_efforts=efforts,
+        contact_switches=t.contact_switches,
+    )
+    return replace(config, topics=topics, force_sensors=())
 
 
 def initial_contact(

@@ -143,7 +143,7 @@ def reference_acceleration(
         if len(bad):
             raise DataError(f"{source} is non-finite at {len(bad)} samples (first: index {bad[0]})")
         if order == 0:
-            return ReferenceAcceleration(np.array(value, dtype=float), source, "logged")
+            return ReferenceAcceleration(np.asarray(value, dtype=float), source, "logged")
         acc = smoothed_derivative(value, signals.dt, order, _segments(signals), window_s, polyorder)
         return ReferenceAcceleration(acc, source, "savgol", window_s, polyorder)
     raise DataError(
