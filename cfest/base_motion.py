@@ -243,8 +243,8 @@ def imu_to_base_acceleration(
     Returns:
         (T, 3) base origin acceleration, world [m/s^2].
     """
-    world_imu = rotation_world_base @ geometry.rotation_base_imu  # (T, 3, 3)
-    accel_imu = np.einsum("tij,tj->ti", world_imu, specific_force_imu) + GRAVITY_WORLD
+    force_base = specific_force_imu @ geometry.rotation_base_imu.T  # (T, 3)
     r = geometry.imu_in_base
     lever_base = np.cross(omega_dot_base, r) + np.cross(omega_base, np.cross(omega_base, r))
-    return accel_imu - np.einsum("tij,tj->ti", rotation_world_base, lever_base)
+    # ẍ_base = R (f_base − lever) + g, in one pass over the (T, 3, 3) rotations.
+    return np.einsum("tij,tj->ti", rotation_world_base, force_base - lever_base) + GRAVITY_WORLD

@@ -34,12 +34,12 @@ from cfest.forces import ForceEstimate
 from cfest.model import RobotModel
 from cfest.oracle import ContactSpaceTerms, contact_space_terms, joint_partition
 from cfest.parallel import default_workers, map_ranges, split_ranges
+from cfest.small_solve import full_rank_solve
 from cfest.split import (
     DEFAULT_FRICTION,
     RANK_TOL,
     SPLITS,
     ContactSolution,
-    full_rank_solve,
     solve_contacts,
 )
 from cfest.state import RobotState

@@ -19,7 +19,7 @@ component there. Observability is judged on the visible directions only.
 Speed: the problems are tiny (n <= 6 rows for eq. 25) and solved for
 thousands of samples at once. Generic batched SVD pseudo-inverses cost 3-9 us
 a sample; instead the solver picks, per contact pattern, a full-rank form
-solved by one batched QR (~1 us): ``G`` itself when it has full row rank, or
+solved by one batched QR (`cfest.small_solve`): ``G`` itself when it has full row rank, or
 ``G`` stacked on a basis of its null space that is known in closed form (a
 contact's invisible directions; the squeeze between two point contacts on a
 6-DoF base). Ill-conditioned samples, and patterns the closed forms do not
@@ -37,10 +37,11 @@ from typing import Any
 import numpy as np
 from scipy.optimize import nnls
 
+from cfest.small_solve import full_rank_solve
+
 SPLITS = ("min_norm", "qp")
 DEFAULT_FRICTION = 0.8  # friction coefficient of the ``qp`` split
 RANK_TOL = 1e-9  # singular values below this fraction of the largest are zero
-COND_TOL = 1e-6  # R diagonal ratio below this: use the SVD fallback
 
 
 def _rank(matrix: np.ndarray) -> int:
@@ -96,28 +97,6 @@ def _plan(G0: np.ndarray, points0: np.ndarray | None) -> tuple[str, np.ndarray, 
 
 def _pinv_solve(G: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.einsum("bij,bj->bi", np.linalg.pinv(G, rcond=RANK_TOL), b)
-
-
-def full_rank_solve(A: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Batched ``A^+ b`` for full-rank A (B, p, m) by QR, flagging ill-conditioned samples.
-
-    Tall or square A (p >= m): ``A = Q R``, ``x = R^-1 Q^T b`` (least squares).
-    Wide A (p < m): ``A^T = Q R``, ``x = Q R^-T b`` (minimum norm). Unlike the
-    normal equations this does not square the condition number.
-
-    Returns:
-        x (B, m), and bad (B,) bool where R is too close to singular to trust.
-    """
-    tall = A.shape[1] >= A.shape[2]
-    Q, R = np.linalg.qr(A if tall else np.swapaxes(A, 1, 2))
-    diag = np.abs(np.diagonal(R, axis1=1, axis2=2))
-    bad = diag.min(axis=1) <= COND_TOL * diag.max(axis=1)
-    R = np.where(bad[:, None, None], np.eye(R.shape[1]), R)  # keep the batch solvable
-    if tall:
-        x = np.linalg.solve(R, np.einsum("bij,bi->bj", Q, b)[..., None])[..., 0]
-    else:
-        x = np.einsum("bij,bj->bi", Q, np.linalg.solve(np.swapaxes(R, 1, 2), b[..., None])[..., 0])
-    return x, bad
 
 
 def least_squares_forces(
