@@ -45,6 +45,11 @@ def table_format(path: Path) -> str:
 
 def forces_table(forces: ForceEstimate) -> pd.DataFrame:
     """The estimate as one row per sample (see the module docstring for columns)."""
+    return pd.DataFrame(forces_columns(forces))
+
+
+def forces_columns(forces: ForceEstimate) -> dict[str, np.ndarray]:
+    """The columns of `forces_table`, in order."""
     columns: dict[str, np.ndarray] = {
         "stamp_ns": forces.stamp_ns,
         "time_s": (forces.stamp_ns - forces.stamp_ns[0]) * 1e-9,
@@ -61,7 +66,7 @@ def forces_table(forces: ForceEstimate) -> pd.DataFrame:
         columns[f"{name}_observable"] = forces.observable[:, c]
         columns[f"{name}_contact"] = forces.contact[:, c]
         columns[f"{name}_touchdown"] = forces.touchdown[:, c]
-    return pd.DataFrame(columns)
+    return columns
 
 
 def estimate_metadata(result: Any) -> dict[str, Any]:
@@ -97,18 +102,15 @@ def segment_spans(segments: np.ndarray | None, stamp_ns: np.ndarray) -> list[dic
 def write_table(path: Path, result: Any, overwrite: bool = False) -> None:
     """Write the estimate of an `EstimateResult` as Parquet or CSV (by suffix)."""
     kind = table_format(path)
-    table = forces_table(result.forces)
     meta = json.dumps(estimate_metadata(result), sort_keys=True)
-    if kind == "parquet":
+    if kind == "parquet":  # straight from the arrays: no DataFrame in between
         import pyarrow as pa
         import pyarrow.parquet as pq
 
-        arrow = pa.Table.from_pandas(table, preserve_index=False)
-        arrow = arrow.replace_schema_metadata(
-            {**(arrow.schema.metadata or {}), b"cfest": meta.encode()}
-        )
+        arrow = pa.table(forces_columns(result.forces), metadata={b"cfest": meta.encode()})
         _write(path, overwrite, lambda tmp: pq.write_table(arrow, tmp, compression="zstd"))
         return
+    table = forces_table(result.forces)
     meta_path = path.with_name(path.name.removesuffix(path.suffix) + ".meta.json")
     _write(path, overwrite, lambda tmp: table.to_csv(tmp, index=False, float_format="%.9g"))
     _write(meta_path, True, lambda tmp: tmp.write_text(meta + "\n"))
