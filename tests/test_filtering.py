@@ -1,4 +1,4 @@
-"""Tests of cfest.filtering: the vectorized filter and smoother equal filterpy's."""
+"""Tests of cfest.filtering: the compiled filters and smoothers equal filterpy's."""
 
 from __future__ import annotations
 
@@ -39,14 +39,22 @@ def _std(covs: np.ndarray) -> np.ndarray:
     return np.sqrt(np.diagonal(covs, axis1=1, axis2=2))
 
 
+CUTS = {
+    "long and short": (3000, (3, 40, 700, 1040, 2000, 2990)),
+    # order 3: two pieces long enough to share the steady stds; order 4: none
+    "short": (200, (30, 61, 100, 101, 150)),
+}
+
+
 @pytest.mark.parametrize("causal", [False, True])
 @pytest.mark.parametrize(("order", "noise"), [(3, 2000.0), (4, 1e4)])
-def test_pieces_equal_separate_runs(order, noise, causal):
+@pytest.mark.parametrize("pieces", CUTS)
+def test_pieces_equal_separate_runs(order, noise, causal, pieces):
     """smooth_pieces equals smooth_shared run on each piece alone, short pieces included."""
-    z = _quantized_sines(3000, 3)
+    t, cuts = CUTS[pieces]
+    z = _quantized_sines(t, 3)
     kf = kinematic_model(order, DT, noise, STEP / math.sqrt(12))
     kf.P = np.diag([1.0] + [10.0 ** (2 * i) for i in range(1, order)])
-    cuts = (3, 40, 700, 1040, 2000, 2990)
     edges = (0, *cuts, len(z))
     x0 = np.zeros((len(edges) - 1, 3, order))
     x0[:, :, 0] = z[list(edges[:-1])]
@@ -58,7 +66,7 @@ def test_pieces_equal_separate_runs(order, noise, causal):
 
 
 @pytest.mark.parametrize(("order", "noise"), [(3, 2000.0), (3, 20.0), (4, 1e5), (2, 100.0)])
-def test_vectorized_equals_filterpy(order, noise):
+def test_shared_equals_filterpy(order, noise):
     """Filter and RTS smoother equal filterpy's per-step run to 1e-9 of each state's scale."""
     z = _quantized_sines(2000, 4)
     kf = kinematic_model(order, DT, noise, STEP / math.sqrt(12))
@@ -68,7 +76,7 @@ def test_vectorized_equals_filterpy(order, noise):
     x0[:, 0] = z[0]
     smoothed = smooth_shared(kf, x0, z)
     filtered = smooth_shared(kf, x0, z, causal=True)
-    assert 0 < smoothed.transient < 1500  # the steady-state (lfilter) path is exercised
+    assert 0 < smoothed.transient < 1500  # the steady gains and stds are reached
     for c in range(4):
         xf, pf, xs, ps = _filterpy(kf, x0[c], P0, z[:, c])
         scale = np.abs(xs).max(axis=0)
@@ -96,8 +104,29 @@ def test_short_signal_without_steady_state():
     x0 = np.zeros((2, 3))
     res = smooth_shared(kf, x0, z)
     assert res.transient == 30
-    _, _, xs, _ = _filterpy(kf, x0[0], P0, z[:, 0])
+    _, _, xs, ps = _filterpy(kf, x0[0], P0, z[:, 0])
     np.testing.assert_allclose(res.mean[:, 0], xs, rtol=1e-10, atol=1e-12)
+    np.testing.assert_allclose(res.std, _std(ps), rtol=1e-9)
+
+
+@pytest.mark.parametrize("order", [3, 4])
+def test_pieces_equal_filterpy(order):
+    """Each piece's means and stds equal filterpy's run on it alone to 1e-9 of their scale."""
+    z = _quantized_sines(2500, 2)
+    kf = kinematic_model(order, DT, 2000.0 if order == 3 else 1e4, STEP / math.sqrt(12))
+    P0 = np.diag([1.0] + [10.0 ** (2 * i) for i in range(1, order)])
+    kf.P = P0.copy()
+    cuts = (25, 400, 800, 1900)  # a short piece, then long ones sharing the steady stds
+    edges = (0, *cuts, len(z))
+    x0 = np.zeros((len(edges) - 1, 2, order))
+    x0[:, :, 0] = z[list(edges[:-1])]
+    res = smooth_pieces(kf, x0, z, cuts)
+    for i, (a, b) in enumerate(itertools.pairwise(edges)):
+        for c in range(2):
+            _, _, xs, ps = _filterpy(kf, x0[i, c], P0, z[a:b, c])
+            scale = np.abs(xs).max(axis=0)
+            assert np.all(np.abs(res.mean[a:b, c] - xs) <= 1e-9 * scale)
+        np.testing.assert_allclose(res.std[a:b], _std(ps), rtol=1e-9)
 
 
 def test_switching_equals_filterpy_with_missing_rows():
@@ -150,11 +179,11 @@ def _switching_reference(F, Q, H, r, z, available, x0, P0):
     return (x, _std(p_post)), (xs, _std(Ps))
 
 
-@pytest.mark.parametrize("order", [3, 4])
+@pytest.mark.parametrize("order", [2, 3, 4])
 def test_switching_equals_per_sample_recursion(order):
     """smooth_switching equals the plain per-sample recursion to 1e-9 of each state's range."""
     rng = np.random.default_rng(7)
-    t = 3001  # not a square: the last scan block is padded
+    t = 3001
     kf = kinematic_model(order, DT, 500.0, 0.05)
     H = np.zeros((2, order))
     H[0, 0], H[1, 1], H[1, -1] = 1.0, 1.0, 1.0
@@ -172,3 +201,14 @@ def test_switching_equals_per_sample_recursion(order):
         scale = np.abs(mean).max(axis=(0, 1))
         assert np.all(np.abs(res.mean - mean) <= 1e-9 * scale)
         np.testing.assert_allclose(res.std, std, rtol=1e-9)
+
+
+def test_switching_rejects_mismatched_shapes():
+    """smooth_switching names the expected and the found shapes when they disagree."""
+    kf = kinematic_model(3, DT, 50.0, 0.01)
+    H = np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
+    z, available = np.zeros((10, 2, 2)), np.ones((10, 2), dtype=bool)
+    with pytest.raises(ValueError, match=r"found .* x0 \(2, 2\)"):
+        smooth_switching(kf.F, kf.Q, H, np.ones(2), z, available, np.zeros((2, 2)), np.eye(3))
+    with pytest.raises(ValueError, match=r"available \(9, 2\)"):
+        smooth_switching(kf.F, kf.Q, H, np.ones(2), z, available[:9], np.zeros((2, 3)), np.eye(3))
