@@ -246,5 +246,8 @@ def imu_to_base_acceleration(
     force_base = specific_force_imu @ geometry.rotation_base_imu.T  # (T, 3)
     r = geometry.imu_in_base
     lever_base = np.cross(omega_dot_base, r) + np.cross(omega_base, np.cross(omega_base, r))
+    relative = force_base - lever_base
+    if rotation_world_base.strides[0] == 0:  # one rotation for all samples (`fixed_attitude`)
+        return relative @ rotation_world_base[0].T + GRAVITY_WORLD
     # ẍ_base = R (f_base − lever) + g, in one pass over the (T, 3, 3) rotations.
-    return np.einsum("tij,tj->ti", rotation_world_base, force_base - lever_base) + GRAVITY_WORLD
+    return np.einsum("tij,tj->ti", rotation_world_base, relative) + GRAVITY_WORLD

@@ -113,18 +113,32 @@ class RobotModel:
         Returns:
             (T, nq) configurations.
         """
-        t = len(joint_position)
-        q = np.zeros((t, self.nq))
-        q[:, : self.nq_base] = base_q
-        q[:, self.joint_idx_q] = joint_position
-        return q
+        q = np.zeros((len(joint_position), self.nq))
+        return self.fill_configuration(q, base_q, joint_position)
 
     def velocity(self, base_v: np.ndarray, joint_velocity: np.ndarray) -> np.ndarray:
         """Assemble (T, nv) velocities (or accelerations) from base and joint parts."""
         v = np.zeros((len(joint_velocity), self.nv))
+        return self.fill_velocity(v, base_v, joint_velocity)
+
+    def fill_configuration(self, q: np.ndarray, base_q, joint_position) -> np.ndarray:
+        """`configuration` written into the (T, nq) array `q` (parts may broadcast)."""
+        q[:, : self.nq_base] = base_q
+        q[:, _columns(self.joint_idx_q)] = joint_position
+        return q
+
+    def fill_velocity(self, v: np.ndarray, base_v, joint_velocity) -> np.ndarray:
+        """`velocity` written into the (T, nv) array `v` (parts may broadcast)."""
         v[:, : self.n_base] = base_v
-        v[:, self.joint_idx_v] = joint_velocity
+        v[:, _columns(self.joint_idx_v)] = joint_velocity
         return v
+
+
+def _columns(idx: np.ndarray) -> slice | np.ndarray:
+    """`idx` as a slice when it is a run of consecutive columns (a copy-free assignment)."""
+    if len(idx) and np.array_equal(idx, np.arange(idx[0], idx[0] + len(idx))):
+        return slice(int(idx[0]), int(idx[0]) + len(idx))
+    return idx
 
 
 def load_model(config: RobotConfig) -> RobotModel:

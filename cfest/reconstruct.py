@@ -391,11 +391,10 @@ def _assemble(robot, geometry, ang, lin, joints: JointMotion, base_p, sl, out) -
     else:
         base_v, base_a = lin.velocity, lin.acceleration
         base_v_std, base_a_std = lin.velocity_std, lin.acceleration_std
-    out["q"][sl] = robot.configuration(base_q, pos)
-    out["v"][sl] = robot.velocity(base_v, vel)
-    out["a"][sl] = robot.velocity(base_a, acc)
-    j = vel.shape[1]
-    out["v_std"][sl] = robot.velocity(base_v_std[:, :n], np.repeat(vel_std[:, None], j, axis=1))
-    out["a_std"][sl] = robot.velocity(base_a_std[:, :n], np.repeat(acc_std[:, None], j, axis=1))
+    robot.fill_configuration(out["q"][sl], base_q, pos)
+    robot.fill_velocity(out["v"][sl], base_v, vel)
+    robot.fill_velocity(out["a"][sl], base_a, acc)
+    robot.fill_velocity(out["v_std"][sl], base_v_std[:, :n], vel_std[:, None])
+    robot.fill_velocity(out["a_std"][sl], base_a_std[:, :n], acc_std[:, None])
     out["vel_world"][sl] = lin.velocity @ geometry.axes_world.T
     out["acc_world"][sl] = lin.acceleration @ geometry.axes_world.T
