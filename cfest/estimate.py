@@ -162,6 +162,7 @@ def estimate_forces(
     progress: Callable[[float], None] | None = None,
     metadata: dict[str, Any] | None = None,
     workers: int | None = None,
+    stance_only: bool = False,
 ) -> ForceEstimate:
     """Estimate contact forces with eq. (25) at every sample.
 
@@ -186,6 +187,10 @@ def estimate_forces(
             `cfest.references.ReferenceAcceleration.metadata`).
         workers: Processes to use; None: `cfest.parallel.default_workers`
             (one for short logs).
+        stance_only: Solve only the samples where some contact is in stance;
+            in flight the forces are 0 and the diagnostics NaN without the
+            inverse dynamics being run (enough for
+            `cfest.contact_state.refine_contact`, which reads stance samples).
 
     Returns:
         The estimate; the total wrench is taken about the base link origin. In
@@ -195,7 +200,7 @@ def estimate_forces(
     swing = np.asarray(swing_acceleration, dtype=float)
     contact = _check_inputs(robot, state, contact, swing, split)
     t = len(state)
-    job = _Job(robot, state, contact, swing, split, friction)
+    job = _Job(robot, state, contact, swing, split, friction, stance_only)
     count = default_workers(t) if workers is None else max(1, int(workers))
     if count > 1:
         ranges = split_ranges(t, count, CHUNK)
@@ -217,6 +222,7 @@ class _Job:
     swing: np.ndarray
     split: str
     friction: float
+    stance_only: bool = False
 
 
 def _solve_range(
@@ -228,18 +234,49 @@ def _solve_range(
     data, pool = robot.data(), pin.ModelPool(robot.model, 1) if hasattr(pin, "ModelPool") else None
     for start in range(rows.start, rows.stop, CHUNK):
         sl = slice(start, min(start + CHUNK, rows.stop))
-        q, v, a_base = state.q[sl], state.v[sl], state.a[sl, :n]
+        contact = job.contact[sl]
+        picked = np.flatnonzero(contact.any(axis=1)) if job.stance_only else slice(None)
+        if job.stance_only and len(picked) == 0:
+            parts.append(_flight(contact.shape, n))
+            continue
+        q, v, a_base = state.q[sl][picked], state.v[sl][picked], state.a[sl, :n][picked]
         kin = contact_kinematics(robot, q, v, data)
         a_star, problems = constraint_consistent_acceleration(
-            robot, kin, a_base, job.swing[sl], job.contact[sl]
+            robot, kin, a_base, job.swing[sl][picked], contact[picked]
         )
         tau_b = rnea_batch(robot, q, v, a_star, pool)[:, :n]  # Zhang et al., eq. (25)
-        parts.append(
-            solve_contacts(problems, tau_b, kin, job.contact[sl].shape, job.split, job.friction)
-        )
+        part = solve_contacts(problems, tau_b, kin, contact[picked].shape, job.split, job.friction)
+        parts.append(_in_flight_too(part, picked, contact.shape) if job.stance_only else part)
         if progress is not None:
             progress((sl.stop - rows.start) / max(rows.stop - rows.start, 1))
     return parts
+
+
+def _flight(shape: tuple[int, int], n: int) -> ContactSolution:
+    """A chunk all in flight, as `_in_flight_too` fills it."""
+    b, c = shape
+    return ContactSolution(
+        force=np.zeros((b, c, 3)),
+        observable=np.zeros((b, c), dtype=bool),
+        split_force=np.zeros((b, c, 3)),
+        total_force=np.zeros((b, 3)),
+        total_moment=np.zeros((b, 3)),
+        total_observable=np.ones((b, 6), dtype=bool),
+        residual=np.full(b, np.nan),
+        generalized_force=np.full((b, n), np.nan),
+    )
+
+
+def _in_flight_too(part: ContactSolution, picked: np.ndarray, shape) -> ContactSolution:
+    """A chunk's solution on its `picked` samples, spread over the chunk: zero force in flight."""
+    fill = {"total_observable": True, "residual": np.nan, "generalized_force": np.nan}
+    out = {}
+    for f in fields(ContactSolution):
+        value = getattr(part, f.name)
+        full = np.full((shape[0], *value.shape[1:]), fill.get(f.name, 0), dtype=value.dtype)
+        full[picked] = value
+        out[f.name] = full
+    return ContactSolution(**out)
 
 
 def build_estimate(

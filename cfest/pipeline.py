@@ -118,10 +118,11 @@ def run_estimate(
     # off (EQUATIONS.md): the first pass keeps each stance longer, the second
     # ends it where the estimated normal force does.
     candidate = extend_contact(contact, signals.stamp_ns)
-    forces = _estimate(robot, signals, state, candidate, swing, options, report)
+    partial = options.method == "paper"  # the first pass solves the stance samples only
+    forces = _estimate(robot, signals, state, candidate, swing, options, report, partial)
     refined = refine_contact(candidate, forces, weight=robot.weight)
     state_changes = not np.array_equal(refined, contact)  # the state was filtered with `contact`
-    if state_changes or not np.array_equal(refined, candidate):  # the forces used `candidate`
+    if partial or state_changes or not np.array_equal(refined, candidate):
         del forces  # a long log's first estimate and state are let go before the second
         if state_changes:
             del state
@@ -233,7 +234,9 @@ def _swing_acceleration(signals, robot, state, options):
     return reference_acceleration(signals)
 
 
-def _estimate(robot, signals, state, contact, swing, options, report) -> ForceEstimate:
+def _estimate(
+    robot, signals, state, contact, swing, options, report, stance_only=False
+) -> ForceEstimate:
     from cfest.baselines import estimate_forces_momentum, estimate_forces_torque
     from cfest.estimate import estimate_forces
 
@@ -245,7 +248,13 @@ def _estimate(robot, signals, state, contact, swing, options, report) -> ForceEs
     }
     if options.method == "paper":
         return estimate_forces(
-            robot, state, contact, swing.acceleration, metadata=swing.metadata, **common
+            robot,
+            state,
+            contact,
+            swing.acceleration,
+            metadata=swing.metadata,
+            stance_only=stance_only,
+            **common,
         )
     if signals.joint_effort is None:
         raise DataError(f"--method {options.method} needs joint efforts, and the log has none")

@@ -436,3 +436,28 @@ def test_measured_swing_acceleration(tmp_path: Path) -> None:
     ref = measured_acceleration(robot, make_state(q, v, a, np.zeros((4, 2), bool)))
     np.testing.assert_array_equal(ref.acceleration, a[:, robot.joint_idx_v])
     assert ref.source == "measured"
+
+
+def test_stance_only_equals_full_estimate_in_stance(biped_jog_log):
+    """stance_only gives the full estimate's forces wherever a contact is in stance, 0 in flight."""
+    from cfest.config import load_config
+    from cfest.contact_state import extend_contact
+    from cfest.pipeline import EstimateOptions, initial_contact, read_signals
+    from cfest.reconstruct import reconstruct_state
+    from cfest.references import reference_acceleration
+
+    robot = load_model(load_config(BUNDLED_BIPED))
+    signals = read_signals(biped_jog_log, robot, EstimateOptions(), [])
+    contact = extend_contact(
+        initial_contact(signals, robot, EstimateOptions(), []), signals.stamp_ns
+    )
+    state = reconstruct_state(signals, robot, contact)
+    swing = reference_acceleration(signals).acceleration
+    full = estimate_forces(robot, state, contact, swing)
+    part = estimate_forces(robot, state, contact, swing, stance_only=True)
+    stance = contact.any(axis=1)
+    assert 0.2 < stance.mean() < 0.95
+    assert np.array_equal(part.split_force_world[stance], full.split_force_world[stance])
+    assert np.array_equal(part.total_force_world[stance], full.total_force_world[stance])
+    assert np.all(part.split_force_world[~stance] == 0.0)
+    assert np.all(np.isnan(part.metadata["diagnostics"]["generalized_force"][~stance]))
