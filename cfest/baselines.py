@@ -33,11 +33,11 @@ import pinocchio as pin
 from cfest.contact_kinematics import contact_kinematics
 from cfest.contact_state import contact_patterns
 from cfest.errors import DataError
-from cfest.estimate import CHUNK, build_estimate, rnea_batch
+from cfest.estimate import CHUNK, build_estimate, join_solutions, rnea_batch
 from cfest.forces import ForceEstimate
 from cfest.model import RobotModel
 from cfest.oracle import mass_matrix
-from cfest.split import DEFAULT_FRICTION, solve_contacts
+from cfest.split import DEFAULT_FRICTION, ContactSolution, solve_contacts
 from cfest.state import RobotState
 
 # Observer gain K [1/s]: a 1 ms time constant; the trapezoidal update is stable for any K.
@@ -67,7 +67,7 @@ def _solve_generalized(
     split: str,
     friction: float,
     progress: Callable[[float], None] | None,
-) -> list:
+) -> ContactSolution:
     """Solve ``J_C^T f = generalized(chunk)`` over all nv rows, chunk by chunk."""
     parts, data, t = [], robot.data(), len(state)
     for start in range(0, t, CHUNK):
@@ -88,7 +88,7 @@ def _solve_generalized(
         )
         if progress is not None:
             progress(sl.stop / t)
-    return parts
+    return join_solutions(parts, robot.nv)
 
 
 def estimate_forces_torque(

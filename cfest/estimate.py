@@ -202,13 +202,21 @@ def estimate_forces(
     t = len(state)
     job = _Job(robot, state, contact, swing, split, friction, stance_only)
     count = default_workers(t) if workers is None else max(1, int(workers))
+    out = empty_solution(t, contact.shape[1], robot.n_base)
     if count > 1:
         ranges = split_ranges(t, count, CHUNK)
-        parts = [p for chunk in map_ranges(_solve_range, job, ranges, progress) for p in chunk]
+
+        def here(job: _Job, rows: slice, progress: Callable[[float], None] | None) -> None:
+            _solve_into(job, rows, out, progress)
+
+        results = map_ranges(_solve_range, job, ranges, progress, local=here)
+        for rows, part in zip(ranges[1:], results[1:], strict=True):
+            _put(out, rows, part)
+        del results
     else:
-        parts = _solve_range(job, slice(0, t), progress)
+        _solve_into(job, slice(0, t), out, progress)
     return build_estimate(
-        robot, state, contact, touchdown, parts, split=split, friction=friction, extra=metadata
+        robot, state, contact, touchdown, out, split=split, friction=friction, extra=metadata
     )
 
 
@@ -225,19 +233,30 @@ class _Job:
     stance_only: bool = False
 
 
-def _solve_range(
-    job: _Job, rows: slice, progress: Callable[[float], None] | None = None
-) -> list[ContactSolution]:
-    """Eq. (25) on the samples `rows`, `CHUNK` at a time from ``rows.start``."""
+def _solve_range(job: _Job, rows: slice) -> ContactSolution:
+    """Eq. (25) on the samples `rows` (in a worker process): their joined solution."""
+    out = empty_solution(rows.stop - rows.start, job.contact.shape[1], job.robot.n_base)
+    _solve_into(job, rows, out, None, offset=rows.start)
+    return out
+
+
+def _solve_into(
+    job: _Job,
+    rows: slice,
+    out: ContactSolution,
+    progress: Callable[[float], None] | None = None,
+    offset: int = 0,
+) -> None:
+    """Eq. (25) on the samples `rows`, `CHUNK` at a time, written into ``out[row - offset]``."""
     robot, state, n = job.robot, job.state, job.robot.n_base
-    parts = []
     data, pool = robot.data(), pin.ModelPool(robot.model, 1) if hasattr(pin, "ModelPool") else None
     for start in range(rows.start, rows.stop, CHUNK):
         sl = slice(start, min(start + CHUNK, rows.stop))
         contact = job.contact[sl]
+        target = slice(sl.start - offset, sl.stop - offset)
         picked = np.flatnonzero(contact.any(axis=1)) if job.stance_only else slice(None)
         if job.stance_only and len(picked) == 0:
-            parts.append(_flight(contact.shape, n))
+            _put(out, target, _flight(contact.shape, n))
             continue
         q, v, a_base = state.q[sl][picked], state.v[sl][picked], state.a[sl, :n][picked]
         kin = contact_kinematics(robot, q, v, data)
@@ -246,10 +265,41 @@ def _solve_range(
         )
         tau_b = rnea_batch(robot, q, v, a_star, pool)[:, :n]  # Zhang et al., eq. (25)
         part = solve_contacts(problems, tau_b, kin, contact[picked].shape, job.split, job.friction)
-        parts.append(_in_flight_too(part, picked, contact.shape) if job.stance_only else part)
+        _put(out, target, _in_flight_too(part, picked, contact.shape) if job.stance_only else part)
         if progress is not None:
             progress((sl.stop - rows.start) / max(rows.stop - rows.start, 1))
-    return parts
+
+
+def empty_solution(t: int, c: int, n: int) -> ContactSolution:
+    """A `ContactSolution` of `t` samples to fill (uninitialized)."""
+    return ContactSolution(
+        force=np.empty((t, c, 3)),
+        observable=np.empty((t, c), dtype=bool),
+        split_force=np.empty((t, c, 3)),
+        total_force=np.empty((t, 3)),
+        total_moment=np.empty((t, 3)),
+        total_observable=np.empty((t, 6), dtype=bool),
+        residual=np.empty(t),
+        generalized_force=np.empty((t, n)),
+    )
+
+
+def _put(out: ContactSolution, rows: slice, part: ContactSolution) -> None:
+    """Copy `part` into the samples `rows` of `out`."""
+    for f in fields(ContactSolution):
+        getattr(out, f.name)[rows] = getattr(part, f.name)
+
+
+def join_solutions(parts: list[ContactSolution], n: int) -> ContactSolution:
+    """The solutions of consecutive chunks as one; `parts` is emptied as they are copied."""
+    t = sum(len(p.residual) for p in parts)
+    c = parts[0].force.shape[1] if parts else 0
+    out, start = empty_solution(t, c, n), 0
+    while parts:
+        part = parts.pop(0)
+        _put(out, slice(start, start + len(part.residual)), part)
+        start += len(part.residual)
+    return out
 
 
 def _flight(shape: tuple[int, int], n: int) -> ContactSolution:
@@ -284,25 +334,17 @@ def build_estimate(
     state: RobotState,
     contact: np.ndarray,
     touchdown: np.ndarray | None,
-    parts: list[ContactSolution],
+    solution: ContactSolution,
     *,
     split: str,
     friction: float,
     method: str = "paper",
     extra: dict[str, Any] | None = None,
 ) -> ForceEstimate:
-    """Assemble a `ForceEstimate` from the solutions of consecutive chunks.
-
-    `parts` is emptied: each field is joined and its pieces let go before the
-    next, so the estimate is never held twice.
-    """
+    """Assemble a `ForceEstimate` from the solution of every sample (its arrays are taken over)."""
     if touchdown is None:
         touchdown = touchdown_windows(contact, state.stamp_ns, robot.config.windows.touchdown_s)
-    pieces = [{f.name: getattr(p, f.name) for f in fields(ContactSolution)} for p in parts]
-    parts.clear()
-    cat = {}
-    for key in (f.name for f in fields(ContactSolution)):
-        cat[key] = np.concatenate([p.pop(key) for p in pieces])
+    cat = {f.name: getattr(solution, f.name) for f in fields(ContactSolution)}
     force = cat["force"]
     force[~cat["observable"]] = np.nan
     metadata = {

@@ -78,21 +78,27 @@ def map_ranges(
     job: Any,
     ranges: Sequence[slice],
     progress: Callable[[float], None] | None = None,
-) -> list[R]:
+    local: Callable[..., Any] | None = None,
+) -> list[Any]:
     """``[fn(job, r) for r in ranges]``, the first here and the others in forked processes.
 
     Args:
-        fn: Called as ``fn(job, rows)`` (and ``fn(job, rows, progress)`` for the
-            first range, whose progress stands for the whole).
+        fn: Called as ``fn(job, rows)`` for a range.
         job: The inputs every range reads; inherited by the workers, not pickled.
         ranges: The sample ranges.
         progress: Called with the fraction done.
+        local: Called instead of `fn` for the first range, here, as
+            ``local(job, rows, progress)`` (its progress stands for the whole);
+            its return value is the first result. Default: `fn` without progress.
 
     Raises:
         CfestError: A worker process died (out of memory, killed).
     """
+    first = local or (lambda job, rows, progress: fn(job, rows))
     if len(ranges) <= 1 or not can_fork():
-        return [fn(job, rows, progress if i == 0 else None) for i, rows in enumerate(ranges)]
+        return [
+            first(job, rows, progress) if i == 0 else fn(job, rows) for i, rows in enumerate(ranges)
+        ]
     total = sum(r.stop - r.start for r in ranges)
     share = (ranges[0].stop - ranges[0].start) / max(total, 1)
     here = None if progress is None else (lambda f: progress(f * share))
@@ -102,7 +108,7 @@ def map_ranges(
         context = multiprocessing.get_context("fork")
         with ProcessPoolExecutor(len(ranges) - 1, mp_context=context) as pool:
             pending = [pool.submit(_run, key, rows) for rows in ranges[1:]]
-            results = [fn(job, ranges[0], here)]
+            results = [first(job, ranges[0], here)]
             for done, future in enumerate(pending, start=1):
                 results.append(future.result())
                 if progress is not None:

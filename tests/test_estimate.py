@@ -461,3 +461,27 @@ def test_stance_only_equals_full_estimate_in_stance(biped_jog_log):
     assert np.array_equal(part.total_force_world[stance], full.total_force_world[stance])
     assert np.all(part.split_force_world[~stance] == 0.0)
     assert np.all(np.isnan(part.metadata["diagnostics"]["generalized_force"][~stance]))
+
+
+@pytest.mark.parametrize("stance_only", [False, True])
+def test_worker_processes_equal_one_process(biped_jog_log, monkeypatch, stance_only):
+    """Ranges solved in forked workers give exactly the single-process estimate."""
+    import cfest.estimate as estimate_module
+    from cfest.config import load_config
+    from cfest.pipeline import EstimateOptions, initial_contact, read_signals
+    from cfest.reconstruct import reconstruct_state
+
+    monkeypatch.setattr(estimate_module, "CHUNK", 700)  # several chunks per range
+    robot = load_model(load_config(BUNDLED_BIPED))
+    signals = read_signals(biped_jog_log, robot, EstimateOptions(), [])
+    contact = initial_contact(signals, robot, EstimateOptions(), [])
+    state = reconstruct_state(signals, robot, contact)
+    swing = reference_acceleration(signals).acceleration
+    kwargs = {"stance_only": stance_only}
+    one = estimate_forces(robot, state, contact, swing, workers=1, **kwargs)
+    three = estimate_forces(robot, state, contact, swing, workers=3, **kwargs)
+    for name in ("total_force_world", "total_moment_world", "split_force_world", "observable"):
+        assert np.array_equal(
+            getattr(one, name), getattr(three, name), equal_nan=name != "observable"
+        )
+    assert np.array_equal(one.contact_force_world, three.contact_force_world, equal_nan=True)
