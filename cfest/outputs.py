@@ -26,6 +26,7 @@ from cfest.errors import OutputError, UsageError
 from cfest.forces import ForceEstimate
 from cfest.logs.atomic import atomic_output
 
+ROW_GROUP = 65_536  # Parquet rows per group: bounds the writer's copies
 TABLE_FORMATS = {".parquet": "parquet", ".pq": "parquet", ".csv": "csv"}
 
 
@@ -103,17 +104,27 @@ def write_table(path: Path, result: Any, overwrite: bool = False) -> None:
     """Write the estimate of an `EstimateResult` as Parquet or CSV (by suffix)."""
     kind = table_format(path)
     meta = json.dumps(estimate_metadata(result), sort_keys=True)
-    if kind == "parquet":  # straight from the arrays: no DataFrame in between
-        import pyarrow as pa
-        import pyarrow.parquet as pq
-
-        arrow = pa.table(forces_columns(result.forces), metadata={b"cfest": meta.encode()})
-        _write(path, overwrite, lambda tmp: pq.write_table(arrow, tmp, compression="zstd"))
+    if kind == "parquet":
+        _write(path, overwrite, lambda tmp: _write_parquet(tmp, result.forces, meta))
         return
     table = forces_table(result.forces)
     meta_path = path.with_name(path.name.removesuffix(path.suffix) + ".meta.json")
     _write(path, overwrite, lambda tmp: table.to_csv(tmp, index=False, float_format="%.9g"))
     _write(meta_path, True, lambda tmp: tmp.write_text(meta + "\n"))
+
+
+def _write_parquet(path: Path, forces: ForceEstimate, meta: str) -> None:
+    """The table straight from the arrays, in row groups: no DataFrame, no full copy."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    columns = forces_columns(forces)
+    first = pa.table({k: v[:1] for k, v in columns.items()})
+    schema = first.schema.with_metadata({b"cfest": meta.encode()})
+    with pq.ParquetWriter(path, schema, compression="zstd") as writer:
+        for start in range(0, len(forces), ROW_GROUP):
+            rows = slice(start, start + ROW_GROUP)
+            writer.write_table(pa.table({k: v[rows] for k, v in columns.items()}, schema=schema))
 
 
 def read_table_metadata(path: Path) -> dict[str, Any]:
