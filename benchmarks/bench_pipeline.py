@@ -59,6 +59,7 @@ from bench_filter import filterpy_run
 from long_logs import BIPED_ROBOT, LONG_S, REUSE_HELP, BenchLog, biped_log, quadruped_log
 from mcap.reader import make_reader
 
+from cfest.cli import return_freed_memory
 from cfest.contact_state import touchdown_windows
 from cfest.filtering import kinematic_model, smooth_shared
 from cfest.logs import read_log
@@ -320,6 +321,7 @@ def render(rows: list[dict[str, Any]]) -> str:
 
 
 def main() -> None:
+    return_freed_memory()  # as `cfest` does (`cfest.cli.main`)
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--short", action="store_true", help="20 s logs (CI smoke run)")
     parser.add_argument("--slice", type=float, default=30.0, help="naive pipeline's slice [s]")

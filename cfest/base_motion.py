@@ -244,9 +244,10 @@ def imu_to_base_acceleration(
         (T, 3) base origin acceleration, world [m/s^2].
     """
     force_base = specific_force_imu @ geometry.rotation_base_imu.T  # (T, 3)
-    r = geometry.imu_in_base
-    lever_base = np.cross(omega_dot_base, r) + np.cross(omega_base, np.cross(omega_base, r))
-    relative = force_base - lever_base
+    relative = force_base
+    if geometry.free_flyer:  # a prismatic base does not rotate: no lever-arm terms
+        r = geometry.imu_in_base
+        relative -= np.cross(omega_dot_base, r) + np.cross(omega_base, np.cross(omega_base, r))
     if rotation_world_base.strides[0] == 0:  # one rotation for all samples (`fixed_attitude`)
         return relative @ rotation_world_base[0].T + GRAVITY_WORLD
     # ẍ_base = R (f_base − lever) + g, in one pass over the (T, 3, 3) rotations.

@@ -7,6 +7,7 @@ traceback reaching a user is a bug (set ``CFEST_DEBUG=1`` to see one).
 
 from __future__ import annotations
 
+import ctypes
 import os
 import sys
 import warnings
@@ -266,6 +267,25 @@ def _check_output(path: Path, force: bool) -> None:
         raise OutputError(f"cannot write '{path}': folder '{parent}' is not writable")
 
 
+MMAP_THRESHOLD = 256 * 1024  # arrays above this get their own pages, returned when freed
+
+
+def return_freed_memory() -> None:
+    """Have glibc's allocator give the memory of freed large arrays back to the OS.
+
+    glibc raises its mmap threshold each time a large block is freed, up to
+    32 MB, and serves later arrays below it from the heap, which does not
+    shrink: a long log's 20 MB temporaries then stay resident after use. A
+    fixed threshold keeps every large array in its own mapping. Elsewhere (no
+    glibc) this does nothing.
+    """
+    try:
+        libc = ctypes.CDLL("libc.so.6")
+        libc.mallopt(-3, MMAP_THRESHOLD)  # M_MMAP_THRESHOLD
+    except (OSError, AttributeError):
+        pass
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run the command line; returns the exit code.
 
@@ -273,6 +293,7 @@ def main(argv: list[str] | None = None) -> int:
     are collected, not printed: a failed run shows only its error line, a
     finished one a single note about them.
     """
+    return_freed_memory()
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", RuntimeWarning)
         code = _run(argv)

@@ -177,23 +177,52 @@ def smooth_pieces(
 
 def _run_pieces(kf, x0, z, edges, causal, tol):
     """(T, K, n) means, (T, n) stds and the steady index of pieces split at `edges`."""
-    F, Q, H, R = (np.asarray(m, dtype=float) for m in (kf.F, kf.Q, kf.H, kf.R))
-    if H.shape[0] != 1:
-        raise ValueError("the shared smoothers take a scalar measurement (H of one row)")
-    P0 = np.asarray(kf.P, dtype=float)
-    gains, p_post = _settling_gains(F, Q, H, R, P0, int(np.diff(edges).max()), tol)
-    p_pred = F @ p_post @ F.T + Q  # (L, n, n)
-    C = p_post @ F.T @ np.linalg.inv(p_pred)  # (L, n, n) RTS gains
-    F, H, gains, C, x0, z, p_post, p_pred = map(_f64, (F, H, gains, C, x0, z, p_post, p_pred))
-    edges = np.ascontiguousarray(edges, dtype=np.int64)
-    steady = len(gains) - 1
-    mean = filter_kernels.pieces_means(F, H[0], gains, C, x0, z, edges, causal, (0,) * len(F))
-    if causal:
-        since_start = np.arange(len(z)) - np.repeat(edges[:-1], np.diff(edges))
-        std = np.sqrt(np.diagonal(p_post, axis1=1, axis2=2))[np.minimum(since_start, steady)]
-    else:
-        std = filter_kernels.pieces_stds(p_post, p_pred, C, edges, tol)
-    return mean, std, steady
+    pieces = PieceSmoother(kf, edges, tol)
+    return pieces.means(x0, z, causal), pieces.stds(causal), pieces.steady
+
+
+class PieceSmoother:
+    """The shared gains of `smooth_pieces` for one model, prior and set of pieces.
+
+    Computed once, they serve any number of channel groups: a caller short of
+    memory runs `means` one channel at a time and keeps only the states it needs.
+
+    Args:
+        kf: The shared model and the prior covariance ``kf.P`` of every piece.
+        edges: (P + 1,) piece boundaries, 0 first and T last.
+        tol: Gains whose relative change per step is below this are steady.
+    """
+
+    def __init__(self, kf: KalmanFilter, edges: np.ndarray, tol: float = SETTLE_TOL) -> None:
+        F, Q, H, R = (np.asarray(m, dtype=float) for m in (kf.F, kf.Q, kf.H, kf.R))
+        if H.shape[0] != 1:
+            raise ValueError("the shared smoothers take a scalar measurement (H of one row)")
+        P0 = np.asarray(kf.P, dtype=float)
+        self.edges = np.ascontiguousarray(edges, dtype=np.int64)
+        gains, p_post = _settling_gains(F, Q, H, R, P0, int(np.diff(self.edges).max()), tol)
+        p_pred = F @ p_post @ F.T + Q  # (L, n, n)
+        C = p_post @ F.T @ np.linalg.inv(p_pred)  # (L, n, n) RTS gains
+        self.F, self.H, self.gains, self.C, self.p_post, self.p_pred = map(
+            _f64, (F, H, gains, C, p_post, p_pred)
+        )
+        self.steady, self.tol = len(gains) - 1, tol
+
+    def means(self, x0: np.ndarray, z: np.ndarray, causal: bool) -> np.ndarray:
+        """(T, K, n) filtered (causal) or smoothed means of (T, K) `z` from (P, K, n) `x0`."""
+        tag = (0,) * len(self.F)
+        return filter_kernels.pieces_means(
+            self.F, self.H[0], self.gains, self.C, _f64(x0), _f64(z), self.edges, causal, tag
+        )
+
+    def stds(self, causal: bool) -> np.ndarray:
+        """(T, n) state stds, common to all channels."""
+        edges, steady = self.edges, self.steady
+        if causal:
+            since_start = np.arange(edges[-1]) - np.repeat(edges[:-1], np.diff(edges))
+            return np.sqrt(np.diagonal(self.p_post, axis1=1, axis2=2))[
+                np.minimum(since_start, steady)
+            ]
+        return filter_kernels.pieces_stds(self.p_post, self.p_pred, self.C, edges, self.tol)
 
 
 def _f64(a: np.ndarray) -> np.ndarray:

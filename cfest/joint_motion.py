@@ -42,7 +42,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from cfest.filtering import kinematic_model, smooth_pieces
+from cfest.filtering import PieceSmoother, kinematic_model, smooth_pieces
 
 MIN_PIECE_SAMPLES = 20  # touchdowns closer than this do not split the smoothers
 # Loose priors on [q, q', q'', q'''] at the start of a smoother run.
@@ -58,18 +58,20 @@ class JointMotion:
         velocity: (T, J) at the sample instants [rad/s or m/s].
         interval_velocity: (T, J) mean velocity over the preceding sample
             period, ``v - a dt/2 + j dt^2/6`` with the velocity model's own
-            acceleration and jerk (consistent with its velocity, also at impacts).
+            acceleration and jerk (consistent with its velocity, also at
+            impacts); None unless asked for.
         acceleration: (T, J) [rad/s^2 or m/s^2], from the acceleration smoother.
-        jerk: (T, J) [rad/s^3 or m/s^3], from the acceleration smoother.
+        jerk: (T, J) [rad/s^3 or m/s^3], from the acceleration smoother; None
+            unless asked for.
         velocity_std: (T,) velocity std, common to all joints.
         acceleration_std: (T,) acceleration std, common to all joints.
     """
 
     position: np.ndarray
     velocity: np.ndarray
-    interval_velocity: np.ndarray
+    interval_velocity: np.ndarray | None
     acceleration: np.ndarray
-    jerk: np.ndarray
+    jerk: np.ndarray | None
     velocity_std: np.ndarray
     acceleration_std: np.ndarray
 
@@ -101,6 +103,7 @@ def joint_motion(
     acceleration_snap: float,
     order: int = 3,
     causal: bool = False,
+    extras: bool = True,
 ) -> JointMotion:
     """Position, velocity and acceleration, both smoothers restarted at `cuts`.
 
@@ -114,15 +117,52 @@ def joint_motion(
         acceleration_snap: White snap density of the acceleration smoother [rad/s^4/sqrt(Hz)].
         order: 3 (constant acceleration) or 4 (constant jerk) for the velocity model.
         causal: Forward filters only.
+        extras: Also the interval velocity and the jerk (a long log's caller
+            that needs neither saves their memory).
     """
-    mean, std = _run(position, dt, cuts, order, velocity_density, position_noise, causal)
-    interval = mean[:, :, 1] - mean[:, :, 2] * dt / 2
-    if order == 4:
-        interval = interval + mean[:, :, 3] * dt**2 / 6
-    acc, acc_std, jerk = _acceleration(
-        position, dt, cuts, position_noise, acceleration_snap, causal
+    z = np.asarray(position, dtype=float)
+    velocity_model = _smoother(dt, cuts, len(z), order, velocity_density, position_noise)
+    acceleration_model = _smoother(dt, cuts, len(z), 4, acceleration_snap, position_noise)
+    names = ("position", "velocity", "acceleration")
+    names += ("interval_velocity", "jerk") if extras else ()
+    out = {name: np.empty(z.shape) for name in names}
+    # Joint by joint: the smoothers' full states of one joint at a time, not of all.
+    for j in range(z.shape[1]):
+        column = z[:, j : j + 1]
+        mean = velocity_model.means(_prior(column, cuts, order), column, causal)[:, 0]
+        out["position"][:, j], out["velocity"][:, j] = mean[:, 0], mean[:, 1]
+        if extras:
+            interval = mean[:, 1] - mean[:, 2] * dt / 2
+            out["interval_velocity"][:, j] = interval + (
+                mean[:, 3] * dt**2 / 6 if order == 4 else 0.0
+            )
+        mean = acceleration_model.means(_prior(column, cuts, 4), column, causal)[:, 0]
+        out["acceleration"][:, j] = mean[:, 2]
+        if extras:
+            out["jerk"][:, j] = mean[:, 3]
+    return JointMotion(
+        position=out["position"],
+        velocity=out["velocity"],
+        interval_velocity=out.get("interval_velocity"),
+        acceleration=out["acceleration"],
+        jerk=out.get("jerk"),
+        velocity_std=velocity_model.stds(causal)[:, 1],
+        acceleration_std=acceleration_model.stds(causal)[:, 2],
     )
-    return JointMotion(mean[:, :, 0], mean[:, :, 1], interval, acc, jerk, std[:, 1], acc_std)
+
+
+def _smoother(dt, cuts, t: int, order: int, density: float, sigma: float) -> PieceSmoother:
+    """The shared gains of a chain-of-integrators smoother with a loose prior, restarted at `cuts`."""
+    kf = kinematic_model(order, dt, density, sigma)
+    kf.P = np.diag(np.square(PRIOR_STD[:order]))
+    return PieceSmoother(kf, np.array([0, *cuts, t]))
+
+
+def _prior(z: np.ndarray, cuts, order: int) -> np.ndarray:
+    """(P, K, order) initial states of the pieces: the first reading, at rest."""
+    x0 = np.zeros((len(cuts) + 1, z.shape[1], order))
+    x0[:, :, 0] = z[np.array([0, *cuts])]
+    return x0
 
 
 def smoothed_acceleration(

@@ -71,26 +71,26 @@ def leg_odometry(
         usable: (T, C) bool, contacts whose stance constraint holds.
     """
     t, n = len(joint_position), geometry.axes_world.shape[1]
-    base_q = np.zeros((t, robot.nq_base))
-    base_v = np.zeros((t, robot.n_base))
-    if geometry.free_flyer:
-        base_q[:, 3:7] = Rotation.from_matrix(rotation_world_base).as_quat()
-        base_v[:, 3:6] = omega_base
-    q = robot.configuration(base_q, joint_position)
-    v0 = robot.velocity(base_v, joint_velocity)
     pinv_axes = np.linalg.pinv(geometry.axes_world)  # (n, 3)
     velocity, height = np.zeros((t, n)), np.zeros(t)
     count = usable.sum(axis=1)
     rows, data = np.flatnonzero(count), robot.data()
     for start in range(0, len(rows), ODOMETRY_CHUNK):
         idx = rows[start : start + ODOMETRY_CHUNK]
-        kin = contact_kinematics(robot, q[idx], v0[idx], data, rates=False)
+        base_q = np.zeros((len(idx), robot.nq_base))
+        base_v = np.zeros((len(idx), robot.n_base))
+        if geometry.free_flyer:
+            base_q[:, 3:7] = Rotation.from_matrix(rotation_world_base[idx]).as_quat()
+            base_v[:, 3:6] = omega_base[idx]
+        q = robot.configuration(base_q, joint_position[idx])
+        v0 = robot.velocity(base_v, joint_velocity[idx])
+        kin = contact_kinematics(robot, q, v0, data, rates=False)
         points = kin.point_world  # (b, C, 3)
         for c in range(usable.shape[1]):
             sub = np.flatnonzero(usable[idx, c])
             if len(sub) == 0:
                 continue
-            foot = kin.point_velocity(c, sub, v0[idx[sub]])
+            foot = kin.point_velocity(c, sub, v0[sub])
             velocity[idx[sub]] -= foot @ pinv_axes.T  # the stance point does not move
             height[idx[sub]] += points[sub, c, 2]
     nonzero = np.maximum(count, 1)
@@ -161,9 +161,9 @@ def fuse_linear(
     return LinearMotion(
         velocity=res.mean[:, :, 0],
         acceleration=res.mean[:, :, 1],
-        jerk=np.zeros_like(res.mean[:, :, 1]),
-        velocity_std=np.repeat(res.std[:, :1], z.shape[1], axis=1),
-        acceleration_std=np.repeat(res.std[:, 1:2], z.shape[1], axis=1),
+        jerk=np.broadcast_to(0.0, res.mean.shape[:2]),
+        velocity_std=np.broadcast_to(res.std[:, :1], res.mean.shape[:2]),
+        acceleration_std=np.broadcast_to(res.std[:, 1:2], res.mean.shape[:2]),
         accel_bias=res.mean[:, :, 2],
     )
 

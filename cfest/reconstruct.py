@@ -300,6 +300,7 @@ def _segment(signals, robot, geometry: BaseGeometry, contact, sl, noise, modes, 
         acceleration_snap=noise.joint_acceleration_snap,
         order=modes.order,
         causal=causal,
+        extras=modes.interval,
     )
     accel_imu = signals.imu_linear_acceleration[sl]
     t = len(accel_imu)
@@ -366,7 +367,7 @@ def _after_touchdown(contact: np.ndarray, window: int) -> np.ndarray:
     """(T, C) bool: within `window` samples from a touchdown (a rise of `contact`)."""
     rises = np.zeros_like(contact)
     rises[1:] = contact[1:] & ~contact[:-1]
-    counts = np.cumsum(rises, axis=0)
+    counts = np.cumsum(rises, axis=0, dtype=np.int32)
     lagged = np.zeros_like(counts)
     lagged[window:] = counts[:-window] if window > 0 else counts
     return (counts - lagged) > 0 if window > 0 else np.zeros_like(contact)
