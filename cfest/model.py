@@ -124,17 +124,17 @@ class RobotModel:
     def fill_configuration(self, q: np.ndarray, base_q, joint_position) -> np.ndarray:
         """`configuration` written into the (T, nq) array `q` (parts may broadcast)."""
         q[:, : self.nq_base] = base_q
-        q[:, _columns(self.joint_idx_q)] = joint_position
+        q[:, columns(self.joint_idx_q)] = joint_position
         return q
 
     def fill_velocity(self, v: np.ndarray, base_v, joint_velocity) -> np.ndarray:
         """`velocity` written into the (T, nv) array `v` (parts may broadcast)."""
         v[:, : self.n_base] = base_v
-        v[:, _columns(self.joint_idx_v)] = joint_velocity
+        v[:, columns(self.joint_idx_v)] = joint_velocity
         return v
 
 
-def _columns(idx: np.ndarray) -> slice | np.ndarray:
+def columns(idx: np.ndarray) -> slice | np.ndarray:
     """`idx` as a slice when it is a run of consecutive columns (a copy-free assignment)."""
     if len(idx) and np.array_equal(idx, np.arange(idx[0], idx[0] + len(idx))):
         return slice(int(idx[0]), int(idx[0]) + len(idx))

@@ -47,7 +47,7 @@ from cfest.base_motion import (
 from cfest.errors import DataError
 from cfest.joint_motion import JointMotion, joint_motion, touchdown_cuts
 from cfest.leg_odometry import base_position, fuse_linear, leg_odometry
-from cfest.model import RobotModel
+from cfest.model import RobotModel, columns
 from cfest.signals import SignalSet
 from cfest.state import RobotState
 
@@ -189,7 +189,10 @@ def reconstruct_state(
     )
     geometry = base_geometry(robot)
     t = len(signals)
-    out = {name: np.full((t, width), np.nan) for name, width in _widths(robot).items()}
+    out = {
+        name: np.full((t, width), np.nan, dtype=np.float32 if name.endswith("_std") else float)
+        for name, width in _widths(robot).items()
+    }
     segments = signals.segments if signals.segments is not None else np.array([[0, t]])
     kept, skipped, notes = [], [], set()
     for start, stop in np.asarray(segments, dtype=int):
@@ -302,10 +305,13 @@ def _segment(signals, robot, geometry: BaseGeometry, contact, sl, noise, modes, 
         causal=causal,
         extras=modes.interval,
     )
+    # The joint parts go into `out` now: from here on they are read from there.
+    position, velocity = _put_joints(robot, joints, sl, out, modes.interval)
+    del joints
     accel_imu = signals.imu_linear_acceleration[sl]
     t = len(accel_imu)
     if geometry.free_flyer:
-        still = _still(contact[sl], joints.velocity, accel_imu)
+        still = _still(contact[sl], velocity, accel_imu)
         ang = angular_motion(
             geometry,
             signals.imu_angular_velocity[sl],
@@ -324,9 +330,7 @@ def _segment(signals, robot, geometry: BaseGeometry, contact, sl, noise, modes, 
         geometry, rot, accel_imu, ang.velocity_base, ang.acceleration_base
     )
     usable = contact[sl] & ~_after_touchdown(contact[sl], round(noise.touchdown_s / dt))
-    odo = leg_odometry(
-        robot, geometry, joints.position, joints.velocity, rot, ang.velocity_base, usable
-    )
+    odo = leg_odometry(robot, geometry, position, velocity, rot, ang.velocity_base, usable)
     lin = fuse_linear(
         odo,
         acc_world @ np.linalg.pinv(geometry.axes_world).T,
@@ -339,18 +343,28 @@ def _segment(signals, robot, geometry: BaseGeometry, contact, sl, noise, modes, 
         causal=causal,
     )
     base_p = base_position(lin.velocity, dt, odo, geometry.axes_world)
-    if modes.interval:
-        joints, ang, lin = _interval_velocities(joints, ang, lin, dt)
-    _assemble(robot, geometry, ang, lin, joints, base_p, sl, out)
+    if modes.interval:  # velocities as means over the preceding period: v − a Δt/2 + j Δt²/6
+        lin = replace(lin, velocity=lin.velocity - lin.acceleration * dt / 2 + lin.jerk * dt**2 / 6)
+        ang = replace(ang, velocity_base=ang.velocity_base - ang.acceleration_base * dt / 2)
+    _assemble(robot, geometry, ang, lin, base_p, sl, out)
     return set(ang.notes)
 
 
-def _interval_velocities(joints, ang, lin, dt):
-    """Velocities as means over the preceding sample period: ``v − a Δt/2 + j Δt²/6``."""
-    joints = replace(joints, velocity=joints.interval_velocity)
-    lin = replace(lin, velocity=lin.velocity - lin.acceleration * dt / 2 + lin.jerk * dt**2 / 6)
-    ang = replace(ang, velocity_base=ang.velocity_base - ang.acceleration_base * dt / 2)
-    return joints, ang, lin
+def _put_joints(robot, joints: JointMotion, sl, out, interval: bool):
+    """Write a segment's joint parts of q, v, a and their stds; returns (T, J) position and velocity.
+
+    The returned arrays are views of `out` (the instant velocity, also with
+    `interval`, where ``v`` gets the interval velocity).
+    """
+    vel = joints.interval_velocity if interval else joints.velocity
+    q, v = out["q"][sl], out["v"][sl]
+    q[:, columns(robot.joint_idx_q)] = joints.position
+    v[:, columns(robot.joint_idx_v)] = vel
+    out["a"][sl][:, columns(robot.joint_idx_v)] = joints.acceleration
+    out["v_std"][sl][:, columns(robot.joint_idx_v)] = joints.velocity_std[:, None]
+    out["a_std"][sl][:, columns(robot.joint_idx_v)] = joints.acceleration_std[:, None]
+    position = q[:, columns(robot.joint_idx_q)]
+    return position, joints.velocity if interval else v[:, columns(robot.joint_idx_v)]
 
 
 def _still(contact: np.ndarray, joint_velocity: np.ndarray, accel_imu: np.ndarray) -> np.ndarray:
@@ -373,10 +387,8 @@ def _after_touchdown(contact: np.ndarray, window: int) -> np.ndarray:
     return (counts - lagged) > 0 if window > 0 else np.zeros_like(contact)
 
 
-def _assemble(robot, geometry, ang, lin, joints: JointMotion, base_p, sl, out) -> None:
-    """Write one segment's q, v, a (pinocchio conventions) and their stds into `out`."""
-    pos, vel, acc = joints.position, joints.velocity, joints.acceleration
-    vel_std, acc_std = joints.velocity_std, joints.acceleration_std
+def _assemble(robot, geometry, ang, lin, base_p, sl, out) -> None:
+    """Write one segment's base parts of q, v, a (pinocchio conventions) and their stds."""
     n = robot.n_base
     base_q = base_p
     if geometry.free_flyer:
@@ -392,10 +404,10 @@ def _assemble(robot, geometry, ang, lin, joints: JointMotion, base_p, sl, out) -
     else:
         base_v, base_a = lin.velocity, lin.acceleration
         base_v_std, base_a_std = lin.velocity_std, lin.acceleration_std
-    robot.fill_configuration(out["q"][sl], base_q, pos)
-    robot.fill_velocity(out["v"][sl], base_v, vel)
-    robot.fill_velocity(out["a"][sl], base_a, acc)
-    robot.fill_velocity(out["v_std"][sl], base_v_std[:, :n], vel_std[:, None])
-    robot.fill_velocity(out["a_std"][sl], base_a_std[:, :n], acc_std[:, None])
+    out["q"][sl][:, : robot.nq_base] = base_q
+    out["v"][sl][:, :n] = base_v
+    out["a"][sl][:, :n] = base_a
+    out["v_std"][sl][:, :n] = base_v_std[:, :n]
+    out["a_std"][sl][:, :n] = base_a_std[:, :n]
     out["vel_world"][sl] = lin.velocity @ geometry.axes_world.T
     out["acc_world"][sl] = lin.acceleration @ geometry.axes_world.T

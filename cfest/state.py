@@ -27,8 +27,10 @@ class RobotState:
         q: (T, nq) configurations.
         v: (T, nv) velocities.
         a: (T, nv) accelerations, as measured (filtered and smoothed).
-        v_std: (T, nv) standard deviation of `v` where a filter gives one, else None.
-        a_std: (T, nv) standard deviation of `a` where a filter gives one, else None.
+        v_std: (T, nv) standard deviation of `v` where a filter gives one, else None
+            (`cfest.reconstruct` stores it in float32: a std needs no more).
+        a_std: (T, nv) standard deviation of `a` where a filter gives one, else None
+            (float32, as `v_std`).
         contact: (T, C) bool contact state the reconstruction assumed.
         base_linear_acceleration_world: (T, 3) base origin acceleration, world [m/s^2].
         base_linear_velocity_world: (T, 3) base origin velocity, world [m/s].
