@@ -121,7 +121,9 @@ def _write_parquet(path: Path, forces: ForceEstimate, meta: str) -> None:
     columns = forces_columns(forces)
     first = pa.table({k: v[:1] for k, v in columns.items()})
     schema = first.schema.with_metadata({b"cfest": meta.encode()})
-    with pq.ParquetWriter(path, schema, compression="zstd") as writer:
+    # Dictionaries do not pay on float columns: without them the file is smaller and
+    # written twice as fast.
+    with pq.ParquetWriter(path, schema, compression="zstd", use_dictionary=False) as writer:
         for start in range(0, len(forces), ROW_GROUP):
             rows = slice(start, start + ROW_GROUP)
             writer.write_table(pa.table({k: v[rows] for k, v in columns.items()}, schema=schema))
