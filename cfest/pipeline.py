@@ -124,9 +124,8 @@ def run_estimate(
     state_changes = not np.array_equal(refined, contact)  # the state was filtered with `contact`
     if partial or state_changes or not np.array_equal(refined, candidate):
         del forces  # a long log's first estimate and state are let go before the second
-        if state_changes:
-            del state
-            state = reconstruct_state(signals, robot, refined)
+        if state_changes:  # into the first state's arrays, its joint motion kept if it can be
+            state = reconstruct_state(signals, robot, refined, recycle=state)
             report("filter", 1.0)
             if options.swing_acc != "reference":  # the commands alone do not depend on the state
                 swing = _swing_acceleration(signals, robot, state, options)

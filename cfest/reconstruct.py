@@ -139,6 +139,7 @@ def reconstruct_state(
     joint_acceleration_snap_noise: float | None = None,
     joint_model: Literal["constant_acceleration", "constant_jerk"] = "constant_acceleration",
     velocity_convention: Literal["instant", "interval"] = "instant",
+    recycle: RobotState | None = None,
 ) -> RobotState:
     """Joint and base positions, velocities and accelerations at every sample.
 
@@ -158,6 +159,12 @@ def reconstruct_state(
             ``interval``: the mean velocity over the preceding sample period,
             ``v − a Δt/2 + j Δt²/6``, which is what a semi-implicit Euler
             simulator (MuJoCo: ``q_k = q_{k-1} + Δt v_k``) logs as its velocity.
+        recycle: A state this function made from the same signals with the same
+            settings and another contact state, no longer needed: its arrays
+            are overwritten with the result, and where both contact states
+            have the same touchdowns its joint motion, which depends on the
+            contact only through them, is kept instead of smoothed again.
+            Ignored if it does not match.
 
     Returns:
         The state, in pinocchio's conventions (`cfest.state.RobotState`).
@@ -189,10 +196,14 @@ def reconstruct_state(
     )
     geometry = base_geometry(robot)
     t = len(signals)
-    out = {
-        name: np.full((t, width), np.nan, dtype=np.float32 if name.endswith("_std") else float)
-        for name, width in _widths(robot).items()
-    }
+    metadata = _metadata(robot, noise, joint_model, causal, velocity_convention)
+    out = _recycled(recycle, metadata, t)
+    if out is None:
+        recycle = None
+        out = {
+            name: np.full((t, width), np.nan, dtype=np.float32 if name.endswith("_std") else float)
+            for name, width in _widths(robot).items()
+        }
     segments = signals.segments if signals.segments is not None else np.array([[0, t]])
     kept, skipped, notes = [], [], set()
     for start, stop in np.asarray(segments, dtype=int):
@@ -200,30 +211,17 @@ def reconstruct_state(
             skipped.append([int(start), int(stop)])
             continue
         sl = slice(int(start), int(stop))
-        notes.update(_segment(signals, robot, geometry, contact, sl, noise, modes, out))
+        same = recycle is not None and touchdown_cuts(recycle.contact[sl]) == touchdown_cuts(
+            contact[sl]
+        )
+        notes.update(_segment(signals, robot, geometry, contact, sl, noise, modes, out, same))
         kept.append([int(start), int(stop)])
     if not kept:
         raise DataError(
             f"no segment has {MIN_SEGMENT_SAMPLES} samples or more (segments: "
             f"{', '.join(f'{a}-{b}' for a, b in skipped)}); the filters need at least that many"
         )
-    metadata = {
-        "model": robot.config.name,
-        "joint_model": joint_model.replace("_", " ")
-        + ", Kalman filter"
-        + ("" if causal else " + RTS smoother"),
-        "velocity_convention": velocity_convention,
-        "joint_smoother_pieces": "none (causal)" if causal else "split at each touchdown",
-        "joint_acceleration_model": "constant jerk, Kalman filter"
-        + ("" if causal else " + RTS smoother"),
-        "causal": causal,
-        "noise": asdict(noise),
-        "base": sorted(notes),
-        "base_position": "integrated base velocity from 0; height anchored so the stance "
-        "contacts' ground points are at z = 0 on average",
-        "skipped_segments": skipped,
-        "min_segment_samples": MIN_SEGMENT_SAMPLES,
-    }
+    metadata = {**metadata, "base": sorted(notes), "skipped_segments": skipped}
     return RobotState(
         stamp_ns=signals.stamp_ns,
         q=out["q"],
@@ -237,6 +235,43 @@ def reconstruct_state(
         segments=np.array(kept, dtype=int),
         metadata=metadata,
     )
+
+
+def _metadata(robot, noise, joint_model, causal, velocity_convention) -> dict:
+    """What the reconstruction does, for ``RobotState.metadata`` (and to match a recycled state)."""
+    return {
+        "model": robot.config.name,
+        "joint_model": joint_model.replace("_", " ")
+        + ", Kalman filter"
+        + ("" if causal else " + RTS smoother"),
+        "velocity_convention": velocity_convention,
+        "joint_smoother_pieces": "none (causal)" if causal else "split at each touchdown",
+        "joint_acceleration_model": "constant jerk, Kalman filter"
+        + ("" if causal else " + RTS smoother"),
+        "causal": causal,
+        "noise": asdict(noise),
+        "base_position": "integrated base velocity from 0; height anchored so the stance "
+        "contacts' ground points are at z = 0 on average",
+        "min_segment_samples": MIN_SEGMENT_SAMPLES,
+    }
+
+
+def _recycled(state: RobotState | None, metadata: dict, t: int) -> dict[str, np.ndarray] | None:
+    """The arrays of `state` to write the new state into, if it was made the same way."""
+    if state is None or len(state) != t or state.v_std is None or state.a_std is None:
+        return None
+    made = {k: v for k, v in state.metadata.items() if k not in ("base", "skipped_segments")}
+    if made != metadata:
+        return None
+    return {
+        "q": state.q,
+        "v": state.v,
+        "a": state.a,
+        "v_std": state.v_std,
+        "a_std": state.a_std,
+        "acc_world": state.base_linear_acceleration_world,
+        "vel_world": state.base_linear_velocity_world,
+    }
 
 
 def _widths(robot: RobotModel) -> dict[str, int]:
@@ -290,24 +325,19 @@ class _Modes:
     interval: bool
 
 
-def _segment(signals, robot, geometry: BaseGeometry, contact, sl, noise, modes, out) -> set[str]:
-    """Reconstruct one segment into the `out` arrays; returns notes on the base."""
+def _segment(
+    signals, robot, geometry: BaseGeometry, contact, sl, noise, modes, out, keep_joints: bool
+) -> set[str]:
+    """Reconstruct one segment into the `out` arrays; returns notes on the base.
+
+    With `keep_joints` the joint parts already in `out` are this segment's.
+    """
     dt = float(np.median(np.diff(signals.stamp_ns[sl]))) * 1e-9
     causal = modes.causal
-    joints = joint_motion(
-        signals.joint_position[sl],
-        dt,
-        () if causal else touchdown_cuts(contact[sl]),
-        position_noise=noise.joint_position,
-        velocity_density=noise.joint_jerk if modes.order == 3 else noise.joint_snap,
-        acceleration_snap=noise.joint_acceleration_snap,
-        order=modes.order,
-        causal=causal,
-        extras=modes.interval,
-    )
-    # The joint parts go into `out` now: from here on they are read from there.
-    position, velocity = _put_joints(robot, joints, sl, out, modes.interval)
-    del joints
+    if keep_joints and not modes.interval:
+        position, velocity = _joint_views(robot, sl, out)
+    else:
+        position, velocity = _smooth_joints(signals, robot, contact, sl, noise, modes, out, dt)
     accel_imu = signals.imu_linear_acceleration[sl]
     t = len(accel_imu)
     if geometry.free_flyer:
@@ -350,6 +380,30 @@ def _segment(signals, robot, geometry: BaseGeometry, contact, sl, noise, modes, 
     return set(ang.notes)
 
 
+def _smooth_joints(signals, robot, contact, sl, noise, modes, out, dt):
+    """Smooth a segment's joints into `out`; returns (T, J) position and velocity."""
+    joints = joint_motion(
+        signals.joint_position[sl],
+        dt,
+        () if modes.causal else touchdown_cuts(contact[sl]),
+        position_noise=noise.joint_position,
+        velocity_density=noise.joint_jerk if modes.order == 3 else noise.joint_snap,
+        acceleration_snap=noise.joint_acceleration_snap,
+        order=modes.order,
+        causal=modes.causal,
+        extras=modes.interval,
+    )
+    return _put_joints(robot, joints, sl, out, modes.interval)
+
+
+def _joint_views(robot, sl, out):
+    """(T, J) joint position and velocity of a segment, as views of `out`."""
+    return (
+        out["q"][sl][:, columns(robot.joint_idx_q)],
+        out["v"][sl][:, columns(robot.joint_idx_v)],
+    )
+
+
 def _put_joints(robot, joints: JointMotion, sl, out, interval: bool):
     """Write a segment's joint parts of q, v, a and their stds; returns (T, J) position and velocity.
 
@@ -363,8 +417,9 @@ def _put_joints(robot, joints: JointMotion, sl, out, interval: bool):
     out["a"][sl][:, columns(robot.joint_idx_v)] = joints.acceleration
     out["v_std"][sl][:, columns(robot.joint_idx_v)] = joints.velocity_std[:, None]
     out["a_std"][sl][:, columns(robot.joint_idx_v)] = joints.acceleration_std[:, None]
-    position = q[:, columns(robot.joint_idx_q)]
-    return position, joints.velocity if interval else v[:, columns(robot.joint_idx_v)]
+    if interval:
+        return q[:, columns(robot.joint_idx_q)], joints.velocity
+    return _joint_views(robot, sl, out)
 
 
 def _still(contact: np.ndarray, joint_velocity: np.ndarray, accel_imu: np.ndarray) -> np.ndarray:

@@ -558,3 +558,31 @@ def test_biped_jog_against_truth(biped_jog):
     assert np.all(base_err <= 0.01), base_err
     assert np.all(acc_err[[0, 2]] <= 0.1), acc_err
     assert np.all(joint_err <= 0.015), joint_err
+
+
+@pytest.mark.parametrize("shift_touchdown", [False, True])
+def test_recycled_state_equals_a_fresh_one(tiny, shift_touchdown):
+    """reconstruct_state(recycle=...) gives exactly the fresh result, touchdowns kept or moved."""
+    robot, signals, contact, _ = tiny
+    first = reconstruct_state(signals, robot, contact)
+    other = contact.copy()
+    other[int(1.8 * 1000) : int(1.8 * 1000) + 7, 0] = False  # a later touchdown of one foot
+    if not shift_touchdown:
+        other = contact.copy()
+        other[int(1.5 * 1000) - 9 : int(1.5 * 1000), 1] = False  # an earlier liftoff only
+    fresh = reconstruct_state(signals, robot, other)
+    recycled = reconstruct_state(signals, robot, other, recycle=first)
+    assert recycled.q is first.q  # the arrays were reused
+    for name in ("q", "v", "a", "v_std", "a_std", "base_linear_velocity_world"):
+        assert np.array_equal(getattr(recycled, name), getattr(fresh, name), equal_nan=True), name
+    assert recycled.metadata == fresh.metadata
+    assert not np.array_equal(fresh.v, reconstruct_state(signals, robot, contact).v)
+
+
+def test_mismatched_recycle_is_ignored(tiny):
+    """A state made with other noise settings is not reused."""
+    robot, signals, contact, _ = tiny
+    first = reconstruct_state(signals, robot, contact, accel_noise=0.5)
+    again = reconstruct_state(signals, robot, contact, recycle=first)
+    assert again.q is not first.q
+    assert np.array_equal(again.v, reconstruct_state(signals, robot, contact).v)
