@@ -30,6 +30,7 @@ from cfest.base_motion import BaseGeometry
 from cfest.contact_kinematics import contact_kinematics
 from cfest.filtering import smooth_switching
 from cfest.model import RobotModel
+from cfest.world_kinematics import frame_twists, kinematic_tree
 
 ODOMETRY_CHUNK = 4096  # samples per batch of kinematics: bounds memory (6 * nv floats a sample)
 
@@ -60,7 +61,7 @@ def leg_odometry(
     omega_base: np.ndarray,
     usable: np.ndarray,
 ) -> Odometry:
-    """Base velocity from the stance legs: batched kinematics (`cfest.contact_kinematics`).
+    """Base velocity from the stance legs: batched kinematics (`cfest.world_kinematics`).
 
     Args:
         robot: The model.
@@ -75,6 +76,7 @@ def leg_odometry(
     velocity, height = np.zeros((t, n)), np.zeros(t)
     count = usable.sum(axis=1)
     rows, data = np.flatnonzero(count), robot.data()
+    tree = kinematic_tree(robot.model)
     for start in range(0, len(rows), ODOMETRY_CHUNK):
         idx = rows[start : start + ODOMETRY_CHUNK]
         base_q = np.zeros((len(idx), robot.nq_base))
@@ -84,17 +86,27 @@ def leg_odometry(
             base_v[:, 3:6] = omega_base[idx]
         q = robot.configuration(base_q, joint_position[idx])
         v0 = robot.velocity(base_v, joint_velocity[idx])
-        kin = contact_kinematics(robot, q, v0, data, rates=False)
-        points = kin.point_world  # (b, C, 3)
-        for c in range(usable.shape[1]):
-            sub = np.flatnonzero(usable[idx, c])
-            if len(sub) == 0:
-                continue
-            foot = kin.point_velocity(c, sub, v0[sub])
-            velocity[idx[sub]] -= foot @ pinv_axes.T  # the stance point does not move
-            height[idx[sub]] += points[sub, c, 2]
+        points, feet = _ground_points(robot, tree, q, v0, data)  # (b, C, 3) each
+        stance = usable[idx]
+        velocity[idx] -= np.einsum("bc,bci->bi", stance, feet) @ pinv_axes.T  # the points rest
+        height[idx] += np.einsum("bc,bc->b", stance, points[:, :, 2])
     nonzero = np.maximum(count, 1)
     return Odometry(velocity / nonzero[:, None], count, height / nonzero)
+
+
+def _ground_points(robot, tree, q, v, data) -> tuple[np.ndarray, np.ndarray]:
+    """(b, C, 3) world position and no-slip velocity of each contact's ground point."""
+    if tree is None:  # a joint the compiled tree walk does not cover
+        kin = contact_kinematics(robot, q, v, data, rates=False)
+        every = np.arange(len(q))
+        feet = [kin.point_velocity(c, every, v) for c in range(len(robot.contact_frames))]
+        return kin.point_world, np.stack(feet, axis=1)
+    frames = [robot.model.frames[f] for f in robot.contact_frames]
+    joint = np.array([f.parentJoint for f in frames])
+    offset = np.array([f.placement.translation for f in frames])
+    points, twist = frame_twists(tree, q, v, joint, offset)
+    points[..., 2] -= robot.contact_radius  # the ball's ground point, below its centre
+    return points, twist[..., :3] + np.cross(twist[..., 3:], points)
 
 
 @dataclass(frozen=True, slots=True)

@@ -125,11 +125,36 @@ def world_kinematics(
     Returns:
         (B, 6, nv) ``J``, (B, 6, nv) ``dJ`` (None without `v`), (B, F, 3) frame positions [m].
     """
-    b = len(q)
-    rates = v is not None
+    b, rates = len(q), v is not None
     J = np.zeros((b, 6, tree.nv))
     dJ = np.zeros((b, 6, tree.nv) if rates else (0, 6, tree.nv))
-    placed = np.empty((b, len(frame_joint), 3))
+    placed = _run(tree, q, v, frame_joint, frame_translation, J, dJ, np.zeros((0, 0, 6)))
+    return J, (dJ if rates else None), placed
+
+
+def frame_twists(
+    tree: KinematicTree,
+    q: np.ndarray,
+    v: np.ndarray,
+    frame_joint: np.ndarray,
+    frame_translation: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """World positions of frames and the spatial velocities of their bodies, no Jacobian formed.
+
+    Returns:
+        (B, F, 3) frame positions [m] and (B, F, 6) twists ``[v_O; ω]`` of the
+        bodies that carry them (``v_O`` the velocity of the body point at the
+        world origin): a point ``p`` of the body moves at ``v_O + ω × p``.
+    """
+    b, f = len(q), len(frame_joint)
+    twist = np.empty((b, f, 6))
+    none = np.zeros((0, 6, tree.nv))
+    placed = _run(tree, q, v, frame_joint, frame_translation, none, none, twist)
+    return placed, twist
+
+
+def _run(tree, q, v, frame_joint, frame_translation, J, dJ, twist) -> np.ndarray:
+    placed = np.empty((len(q), len(frame_joint), 3))
     _kernel(
         tree.parent,
         tree.kind,
@@ -139,20 +164,26 @@ def world_kinematics(
         tree.placement_rotation,
         tree.placement_translation,
         np.ascontiguousarray(q, dtype=float),
-        np.ascontiguousarray(v if rates else np.zeros((0, tree.nv)), dtype=float),
+        np.ascontiguousarray(v if v is not None else np.zeros((0, tree.nv)), dtype=float),
         np.asarray(frame_joint, dtype=np.int64),
         np.ascontiguousarray(frame_translation, dtype=float),
         J,
         dJ,
         placed,
+        twist,
     )
-    return J, (dJ if rates else None), placed
+    return placed
 
 
-@njit(cache=True)
-def _kernel(parent, kind, axis, idx_q, idx_v, PR, Pt, q, v, frame_joint, frame_t, J, dJ, placed):
+@njit(cache=True, nogil=True)
+def _kernel(
+    parent, kind, axis, idx_q, idx_v, PR, Pt, q, v, frame_joint, frame_t, J, dJ, placed, twist
+):
+    """The tree walk; `J` (B or 0, 6, nv), `dJ` and `twist` (B, F, 6) are filled when not empty."""
     n = len(parent)
-    rates = len(v) > 0
+    store_J, rates, twists = len(J) > 0, len(dJ) > 0, len(twist) > 0
+    moving = rates or twists
+    scratch = np.zeros((6, J.shape[2]))
     R = np.zeros((n, 3, 3))
     p = np.zeros((n, 3))
     ov = np.zeros((n, 6))
@@ -162,6 +193,7 @@ def _kernel(parent, kind, axis, idx_q, idx_v, PR, Pt, q, v, frame_joint, frame_t
     for d in range(3):
         R[0, d, d] = 1.0
     for k in range(len(q)):
+        Jk = J[k] if store_J else scratch
         for i in range(1, n):
             lam = parent[i]
             # A = R_λ · λR_i, p_i = p_λ + R_λ · λt_i
@@ -185,8 +217,8 @@ def _kernel(parent, kind, axis, idx_q, idx_v, PR, Pt, q, v, frame_joint, frame_t
                 for r in range(3):
                     s = A[r, 0] * axis[i, 0] + A[r, 1] * axis[i, 1] + A[r, 2] * axis[i, 2]
                     p[i, r] += s * q[k, iq]
-                    J[k, r, iv] = s
-                    J[k, 3 + r, iv] = 0.0
+                    Jk[r, iv] = s
+                    Jk[3 + r, iv] = 0.0
             elif kind[i] == FREE_FLYER:
                 _quaternion_matrix(q[k, iq + 3], q[k, iq + 4], q[k, iq + 5], q[k, iq + 6], M)
                 _matmul3(A, M, R[i])
@@ -195,10 +227,10 @@ def _kernel(parent, kind, axis, idx_q, idx_v, PR, Pt, q, v, frame_joint, frame_t
                 for c in range(3):
                     for r in range(3):
                         w[r] = R[i, r, c]
-                        J[k, r, iv + c] = w[r]
-                        J[k, 3 + r, iv + c] = 0.0
-                        J[k, 3 + r, iv + 3 + c] = w[r]
-                    _cross_into(p[i], w, J[k, :3, iv + 3 + c])
+                        Jk[r, iv + c] = w[r]
+                        Jk[3 + r, iv + c] = 0.0
+                        Jk[3 + r, iv + 3 + c] = w[r]
+                    _cross_into(p[i], w, Jk[:3, iv + 3 + c])
                 nvj = 6
             else:
                 if kind[i] == REVOLUTE:
@@ -211,16 +243,17 @@ def _kernel(parent, kind, axis, idx_q, idx_v, PR, Pt, q, v, frame_joint, frame_t
                     w[r] = (
                         R[i, r, 0] * axis[i, 0] + R[i, r, 1] * axis[i, 1] + R[i, r, 2] * axis[i, 2]
                     )
-                    J[k, 3 + r, iv] = w[r]
-                _cross_into(p[i], w, J[k, :3, iv])
-            if rates:
+                    Jk[3 + r, iv] = w[r]
+                _cross_into(p[i], w, Jk[:3, iv])
+            if moving:
                 for r in range(6):
                     acc = ov[lam, r]
                     for c in range(iv, iv + nvj):
-                        acc += J[k, r, c] * v[k, c]
+                        acc += Jk[r, c] * v[k, c]
                     ov[i, r] = acc
+            if rates:
                 for c in range(iv, iv + nvj):
-                    _motion_cross(ov[i], J[k, :, c], dJ[k, :, c])
+                    _motion_cross(ov[i], Jk[:, c], dJ[k, :, c])
         for f in range(len(frame_joint)):
             j = frame_joint[f]
             for r in range(3):
@@ -230,6 +263,9 @@ def _kernel(parent, kind, axis, idx_q, idx_v, PR, Pt, q, v, frame_joint, frame_t
                     + R[j, r, 1] * frame_t[f, 1]
                     + R[j, r, 2] * frame_t[f, 2]
                 )
+            if twists:
+                for r in range(6):
+                    twist[k, f, r] = ov[j, r]
 
 
 @njit(cache=True, inline="always")

@@ -102,3 +102,15 @@ def test_contact_kinematics_paths_agree():
     assert np.max(np.abs(kin.joint_jacobian_rate_world - djw)) < 1e-11
     assert np.max(np.abs(kin.centre_world - placed[:, :2])) < 1e-12
     assert np.max(np.abs(kin.base_origin_world - placed[:, 2])) < 1e-12
+
+
+def test_frame_twists_give_the_jacobian_point_velocities():
+    """Odometry's ground points and velocities (compiled twists) equal J v of pinocchio's pass."""
+    from cfest.leg_odometry import _ground_points
+
+    q, v = _random_states(ROBOT.model, 300, seed=5)
+    points, feet = _ground_points(ROBOT, kinematic_tree(ROBOT.model), q, v, ROBOT.data())
+    ref_points, ref_feet = _ground_points(ROBOT, None, q, v, ROBOT.data())
+    assert np.max(np.abs(points - ref_points)) < 1e-12
+    assert np.max(np.abs(feet - ref_feet)) < 1e-12
+    assert np.max(np.abs(feet)) > 0.1  # the feet do move
