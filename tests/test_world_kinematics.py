@@ -105,7 +105,7 @@ def test_contact_kinematics_paths_agree():
 
 
 def test_frame_twists_give_the_jacobian_point_velocities():
-    """Odometry's ground points and velocities (compiled twists) equal J v of pinocchio's pass."""
+    """Odometry's ground points and velocities from body twists equal J v from the Jacobians."""
     from cfest.leg_odometry import _ground_points
 
     q, v = _random_states(ROBOT.model, 300, seed=5)
