@@ -252,22 +252,45 @@ def _solve_into(
     data, pool = robot.data(), pin.ModelPool(robot.model, 1) if hasattr(pin, "ModelPool") else None
     for start in range(rows.start, rows.stop, CHUNK):
         sl = slice(start, min(start + CHUNK, rows.stop))
-        contact = job.contact[sl]
         target = slice(sl.start - offset, sl.stop - offset)
-        picked = np.flatnonzero(contact.any(axis=1)) if job.stance_only else slice(None)
-        if job.stance_only and len(picked) == 0:
-            _put(out, target, _flight(contact.shape, n))
-            continue
-        q, v, a_base = state.q[sl][picked], state.v[sl][picked], state.a[sl, :n][picked]
-        kin = contact_kinematics(robot, q, v, data)
-        a_star, problems = constraint_consistent_acceleration(
-            robot, kin, a_base, job.swing[sl][picked], contact[picked]
-        )
-        tau_b = rnea_batch(robot, q, v, a_star, pool)[:, :n]  # Zhang et al., eq. (25)
-        part = solve_contacts(problems, tau_b, kin, contact[picked].shape, job.split, job.friction)
-        _put(out, target, _in_flight_too(part, picked, contact.shape) if job.stance_only else part)
+        stance = job.contact[sl].any(axis=1)
+        flight = np.flatnonzero(~stance)
+        if len(flight):  # no contact: no forces, and b only for the diagnostics
+            b = None if job.stance_only else _flight_b(job, sl.start + flight, pool)
+            _put_flight(out, target, flight, b)
+        picked = np.flatnonzero(stance)
+        if len(picked):
+            rows_ = np.arange(sl.start, sl.stop)[picked]
+            q, v, a_base = state.q[rows_], state.v[rows_], state.a[rows_, :n]
+            contact = job.contact[rows_]
+            kin = contact_kinematics(robot, q, v, data)
+            a_star, problems = constraint_consistent_acceleration(
+                robot, kin, a_base, job.swing[rows_], contact
+            )
+            tau_b = rnea_batch(robot, q, v, a_star, pool)[:, :n]  # Zhang et al., eq. (25)
+            part = solve_contacts(problems, tau_b, kin, contact.shape, job.split, job.friction)
+            for f in fields(ContactSolution):
+                getattr(out, f.name)[target][picked] = getattr(part, f.name)
         if progress is not None:
             progress((sl.stop - rows.start) / max(rows.stop - rows.start, 1))
+
+
+def _flight_b(job: _Job, rows: np.ndarray, pool: Any) -> np.ndarray:
+    """(b, n) base rows of RNEA at flight samples `rows`, every joint at its swing acceleration."""
+    robot, state, n = job.robot, job.state, job.robot.n_base
+    a = robot.velocity(state.a[rows, :n], job.swing[rows])
+    return rnea_batch(robot, state.q[rows], state.v[rows], a, pool)[:, :n]
+
+
+def _put_flight(out: ContactSolution, target: slice, flight: np.ndarray, b) -> None:
+    """Flight samples: zero forces, the whole wrench observable (it is 0), b where given."""
+    for name in ("force", "split_force", "total_force", "total_moment", "observable"):
+        getattr(out, name)[target][flight] = 0
+    out.total_observable[target][flight] = True
+    if b is None:
+        b = np.full((len(flight), out.generalized_force.shape[1]), np.nan)
+    out.generalized_force[target][flight] = b
+    out.residual[target][flight] = np.linalg.norm(b, axis=1)
 
 
 def empty_solution(t: int, c: int, n: int) -> ContactSolution:
@@ -300,33 +323,6 @@ def join_solutions(parts: list[ContactSolution], n: int) -> ContactSolution:
         _put(out, slice(start, start + len(part.residual)), part)
         start += len(part.residual)
     return out
-
-
-def _flight(shape: tuple[int, int], n: int) -> ContactSolution:
-    """A chunk all in flight, as `_in_flight_too` fills it."""
-    b, c = shape
-    return ContactSolution(
-        force=np.zeros((b, c, 3)),
-        observable=np.zeros((b, c), dtype=bool),
-        split_force=np.zeros((b, c, 3)),
-        total_force=np.zeros((b, 3)),
-        total_moment=np.zeros((b, 3)),
-        total_observable=np.ones((b, 6), dtype=bool),
-        residual=np.full(b, np.nan),
-        generalized_force=np.full((b, n), np.nan),
-    )
-
-
-def _in_flight_too(part: ContactSolution, picked: np.ndarray, shape) -> ContactSolution:
-    """A chunk's solution on its `picked` samples, spread over the chunk: zero force in flight."""
-    fill = {"total_observable": True, "residual": np.nan, "generalized_force": np.nan}
-    out = {}
-    for f in fields(ContactSolution):
-        value = getattr(part, f.name)
-        full = np.full((shape[0], *value.shape[1:]), fill.get(f.name, 0), dtype=value.dtype)
-        full[picked] = value
-        out[f.name] = full
-    return ContactSolution(**out)
 
 
 def build_estimate(
