@@ -119,7 +119,7 @@ def rnea_batch(
     """(B, nv) inverse dynamics of a batch, with pinocchio's batched RNEA when built in."""
     if hasattr(pin, "rneaInParallel"):
         pool = pool if pool is not None else pin.ModelPool(robot.model, 1)
-        cols = [np.ascontiguousarray(x.T, dtype=float) for x in (q, v, a)]
+        cols = [np.asarray(x, dtype=float).T for x in (q, v, a)]  # column-major, as Eigen's
         return np.asarray(pin.rneaInParallel(1, pool, *cols)).reshape(robot.nv, len(q)).T
     data = robot.data()
     return np.array([pin.rnea(robot.model, data, *row) for row in zip(q, v, a, strict=True)])
