@@ -13,8 +13,16 @@ Reports each time (best of `--repeat`) and the ratio ``read_log / iterate``;
 the target is at most 3 for MCAP and ROS 2 bags. ``--short`` makes a small
 file for a CI smoke run; nothing about time is asserted.
 
+``--long`` (or ``--log PATH --robot DIR``) instead times what an estimate does
+first on a long log, `cfest.pipeline.read_signals`: the read (scan, decode)
+and the alignment, each stage's wall time and peak resident memory above the
+start (`bench_pipeline.Memory`) over the size of the decoded arrays. The
+first run is a fresh process's (the compiled loops are loaded then); later
+repeats reuse memory the first one touched.
+
     python benchmarks/bench_read.py            # 100k messages
     python benchmarks/bench_read.py --short
+    python benchmarks/bench_read.py --long     # the 10-minute biped log of long_logs
 """
 
 from __future__ import annotations
@@ -29,9 +37,12 @@ import numpy as np
 from mcap.reader import make_reader
 from rosbags import rosbag1, rosbag2
 
+from cfest.config import load_config
 from cfest.logs import read_log, write_log
 from cfest.logs.formats import scan_log
 from cfest.logs.messages import decode_stream
+from cfest.model import RobotModel, load_model
+from cfest.pipeline import EstimateOptions, needed_topics, read_signals
 from cfest.signals import JOINT_STATE, Stream
 
 
@@ -77,13 +88,53 @@ def best(fn: Callable[[], object], repeat: int) -> float:
     return min(times)
 
 
+def read_and_align(path: Path, robot: RobotModel, repeat: int) -> None:
+    """Print `read_signals`' read and align stages on one log: times and peak memory."""
+    from bench_pipeline import Memory, StageClock, decoded_bytes
+
+    memory = Memory()
+    runs = []
+    for _ in range(repeat):
+        clock = StageClock(memory)
+        read_signals(path, robot, EstimateOptions(), [], clock)
+        runs.append(clock)
+    required, optional = needed_topics(robot, EstimateOptions())
+    decoded = decoded_bytes(read_log(path, required, optional=optional))
+    print(
+        f"{path.name} ({path.stat().st_size / 1e6:.0f} MB), decoded arrays {decoded / 1e6:.0f} MB"
+    )
+    print(
+        f"{'run':<6}{'read [s]':>10}{'align [s]':>11}{'total [s]':>11}{'peak read':>11}{'peak align':>12}"
+    )
+    for k, run in enumerate(runs):
+        read, align = run.seconds["read"], run.seconds["align"]
+        peaks = (run.peak["read"] / decoded, run.peak["align"] / decoded)
+        print(
+            f"{k + 1:<6}{read:>10.2f}{align:>11.2f}{read + align:>11.2f}{peaks[0]:>10.2f}x{peaks[1]:>11.2f}x"
+        )
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--short", action="store_true", help="2000 messages, one repeat (CI smoke)")
     parser.add_argument("--messages", type=int, default=100_000)
     parser.add_argument("--joints", type=int, default=12)
     parser.add_argument("--repeat", type=int, default=3)
+    parser.add_argument(
+        "--long", action="store_true", help="read and align the 10-minute biped log"
+    )
+    parser.add_argument("--log", type=Path, help="read and align this log (with --robot)")
+    parser.add_argument("--robot", type=Path, help="robot config folder for --log")
     args = parser.parse_args()
+    if args.long or args.log:
+        if args.log:
+            read_and_align(args.log, load_model(load_config(args.robot)), args.repeat)
+        else:
+            from long_logs import biped_log
+
+            bench = biped_log(reuse=True)
+            read_and_align(bench.path, bench.robot, args.repeat)
+        return
     n, repeat = (2000, 1) if args.short else (args.messages, args.repeat)
     stream = joint_state_stream(n, args.joints, np.random.default_rng(0))
     cases = (

@@ -14,7 +14,9 @@ from conftest import (
     robot_config,
 )
 
-from cfest.align import TimelineReport, align, dejitter
+from cfest.align import MIN_DEJITTER_RUN, TimelineReport, align, dejitter
+from cfest.align_clean import _all_finite, clean_stream, medians
+from cfest.align_resample import Resampler
 from cfest.errors import ConfigError, DataError, ModelMismatch, TopicNotFound
 from cfest.signals import BOOL, FLOAT64_MULTI_ARRAY, IMU, JOINT_STATE, SignalSet, Stream
 
@@ -283,3 +285,95 @@ def test_jitter_reported() -> None:
     report = aligned([js]).reports[0]
     assert report.count == 200 and report.rate_hz == pytest.approx(500, rel=0.02)
     assert 5e-5 < report.jitter_s < 1.5e-4
+
+
+def _numpy_linear(
+    src: np.ndarray, t: np.ndarray, values: np.ndarray, quaternion: bool
+) -> np.ndarray:
+    """Linear interpolation as array expressions (`cfest.align_resample` docstring)."""
+    i = np.clip(np.searchsorted(src, t, side="right") - 1, 0, len(src) - 2)
+    w = np.clip((t - src[i]) / (src[i + 1] - src[i]), 0.0, 1.0)
+    v0, v1 = values[i], values[np.minimum(i + 1, len(values) - 1)]
+    if quaternion:
+        v1 = np.where(np.sum(v0 * v1, axis=1, keepdims=True) < 0, -v1, v1)
+    ww = w[:, None]
+    out = np.where(ww == 0.0, v0, np.where(ww == 1.0, v1, v0 + ww * (v1 - v0)))
+    if quaternion:
+        inner = (w > 0) & (w < 1)
+        out[inner] /= np.linalg.norm(out[inner], axis=1, keepdims=True)
+    return out
+
+
+def test_resampling_gives_numpys_bits() -> None:
+    """The compiled interpolation equals the array expressions bit for bit: ramps, held
+    edges, samples on source stamps, quaternion sign flips, column order and sign."""
+    rng = np.random.default_rng(4)
+    src = T0_NS + np.cumsum(rng.integers(700_000, 1_300_000, size=3000))
+    t = rng.integers(src[0] - 900_000, src[-1] + 900_000, size=2500)
+    t = np.unique(np.concatenate([t, src[::60]]))  # some samples on source stamps
+    values = rng.normal(size=(len(src), 4)) * 10.0 ** rng.integers(-6, 6, size=(len(src), 4))
+    quat = rng.normal(size=(len(src), 4))
+    stream = make_stream("/s", IMU, {"angular_velocity": values, "orientation": quat}, src)
+    clean = clean_stream(stream, "log", regularize=False)
+    rs = Resampler(t)
+    for name, q in (("angular_velocity", False), ("orientation", True)):
+        want = _numpy_linear(src, t, stream.fields[name], q)
+        assert np.array_equal(rs.linear(clean, name, q).view(np.uint64), want.view(np.uint64))
+    order = np.array([2, 0, 3])
+    out = np.full((len(t), 5), np.nan)
+    rs.linear(clean, "angular_velocity", cols=order, out=out[:, 1:4], sign=-1.0)
+    want = -_numpy_linear(src, t, values, False)[:, order]
+    assert np.array_equal(out[:, 1:4], want) and np.isnan(out[:, [0, 4]]).all()
+
+
+@pytest.mark.parametrize("n", [1, 2, 7, 1000, 1001])
+def test_medians_are_numpys(n: int) -> None:
+    """Both medians of the stamp steps (ns and s) equal np.median's, bit for bit."""
+    steps = np.random.default_rng(n).integers(1, 3_000_000, size=n)
+    assert medians(steps) == (float(np.median(steps)), float(np.median(steps * 1e-9)))
+
+
+def _fitted_per_run(t: np.ndarray) -> tuple[np.ndarray, bool]:
+    """Rule 7 written out: every long regular run fitted by np.polyfit."""
+    steps = np.diff(t)
+    median = float(np.median(steps))
+    breaks = np.flatnonzero((steps > 1.5 * median) | (steps < 0.5 * median)) + 1
+    out, changed = t.copy(), False
+    for start, stop in zip(np.r_[0, breaks], np.r_[breaks, len(t)], strict=True):
+        if stop - start < MIN_DEJITTER_RUN:
+            continue
+        index = np.arange(stop - start, dtype=np.float64)
+        local = (t[start:stop] - t[start]).astype(np.float64)
+        slope, offset = np.polyfit(index, local, 1)
+        line = offset + slope * index
+        if np.max(np.abs(line - local)) < 0.25 * median:
+            fitted = t[start] + np.round(line).astype(np.int64)
+            changed = changed or not np.array_equal(fitted, t[start:stop])
+            out[start:stop] = fitted
+    if not changed or np.any(np.diff(out) <= 0):
+        return t, False
+    return out, True
+
+
+def test_dejitter_equals_fitting_every_run() -> None:
+    """Skipping the fit of runs already on a regular clock changes nothing: jittered,
+    regular, gapped and too-short runs come out as fitting every run gives."""
+    rng = np.random.default_rng(5)
+    regular = np.arange(3000, dtype=np.int64) * 1_000_000
+    jittered = regular + rng.integers(-40_000, 40_000, size=len(regular))
+    mixed = np.concatenate([jittered[:1000], regular[1000:2000] + 50_000_000,
+                            jittered[2000:2010] + 90_000_000, regular[2010:] + 90_000_000])  # fmt: skip
+    for t in (regular, jittered, mixed, T0_NS + jittered):
+        got, changed = dejitter(t)
+        want, want_changed = _fitted_per_run(t)
+        assert changed == want_changed and np.array_equal(got, want)
+
+
+def test_finite_check() -> None:
+    """NaN and both infinities are caught anywhere; extreme finite values are not."""
+    values = np.array([[1e308, -1e308], [5e-324, -0.0]])
+    assert _all_finite(values) and _all_finite(np.zeros((0, 3)))
+    for bad in (np.nan, np.inf, -np.inf):
+        big = np.ones((5000, 3))
+        big[4321, 1] = bad
+        assert not _all_finite(big) and not _all_finite(big[:, 1])

@@ -287,8 +287,10 @@ CASES = [
          r"topic '/imu/data' not in log .*log\.bag; topics: /contact/left_foot"),
     Case("missing_topic_csv", _from(lambda s: without(s, IMU_T), "log.csv"), 1,
          r"topic '/imu/data' not in CSV .*log\.csv"),
-    Case("missing_optional_topic", _from(lambda s: without(s, "/ground_truth/base_pose")), 1,
+    Case("missing_reference_topic_rrd", _from(lambda s: without(s, "/ground_truth/base_pose"), "log.mcap", "--rrd", "x.rrd"), 1,
          r"topic '/ground_truth/base_pose' \(topics\.base_pose\) not in log .*log\.mcap"),
+    # The table alone reads no ground truth: a log without it is estimated.
+    Case("missing_reference_topic", _from(lambda s: without(s, "/ground_truth/base_pose")), 0, None),
     Case("joint_missing_in_log", _from(lambda s: drop_joint(s, JS, "right_knee")), 1,
          r"topic '/joint_states' and the model disagree on joints: model joints missing from the log: \['right_knee'\]"),
     Case("joint_missing_in_urdf", _from(lambda s: rename_joint(s, JS, "right_knee", "right_ankle")), 1,

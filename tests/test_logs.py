@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import io
+import struct
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -20,7 +21,7 @@ from conftest import (
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from mcap.reader import make_reader
-from mcap.writer import Writer
+from mcap.writer import CompressionType, Writer
 from rich.console import Console
 
 from cfest.align import align
@@ -33,11 +34,15 @@ from cfest.logs import (
     render_inspect,
     write_log,
 )
-from cfest.logs.encode import encode_stream
+from cfest.logs.chunk_kernel import _float, _int
+from cfest.logs.encode import encode_stream, message_order
+from cfest.logs.fixed_plan import FLOAT, SIGNED, UNSIGNED
+from cfest.logs.mcap_direct import read_mcap_direct
+from cfest.logs.mcap_log import scan_mcap
 from cfest.logs.messages import SPECS, _decode_fixed, decode_stream
 from cfest.logs.records import RawMessages
 from cfest.logs.typestores import builtin_typestore
-from cfest.signals import IMU, JOINT_STATE, SignalSet, Stream
+from cfest.signals import IMU, JOINT_STATE, WRENCH_STAMPED, SignalSet, Stream
 
 FORMATS = {
     "mcap": ("log.mcap", {}),
@@ -454,3 +459,165 @@ def test_csv_awkward_joint_names(tmp_path: Path) -> None:
     )
     write_log(tmp_path / "w.csv", [stream])
     assert_streams_equal(read_log(tmp_path / "w.csv", ["/js"]).streams["/js"], stream)
+
+
+def _write_chunked(
+    path: Path,
+    parts: Sequence[Stream | tuple[Stream, list[bytes]]],
+    *,
+    chunk_size: int = 3000,
+    compression: CompressionType = CompressionType.ZSTD,
+    split: Sequence[str] = (),
+) -> Path:
+    """An MCAP of small chunks; a part is a stream, or a stream and its serialized
+    messages; parts may share a topic (one channel), topics in `split` alternate
+    between two channels."""
+    streams = [p if isinstance(p, Stream) else p[0] for p in parts]
+    rows = [
+        [r.tobytes() for r in encode_stream(p, "cdr")] if isinstance(p, Stream) else p[1]
+        for p in parts
+    ]
+    store = builtin_typestore(False)
+    with path.open("wb") as f:
+        writer = Writer(f, chunk_size=chunk_size, compression=compression)
+        writer.start("ros2", "test")
+        channels: dict[str, list[int]] = {}
+        for stream in streams:
+            if stream.topic not in channels:
+                text, _ = store.generate_msgdef(stream.msgtype, ros_version=2)
+                schema = writer.register_schema(stream.msgtype, "ros2msg", text.encode())
+                count = 2 if stream.topic in split else 1
+                channels[stream.topic] = [
+                    writer.register_channel(stream.topic, "cdr", schema) for _ in range(count)
+                ]
+        for k, i in message_order(streams):
+            ids, t = channels[streams[k].topic], int(streams[k].log_time_ns[i])
+            writer.add_message(ids[i % len(ids)], t, rows[k][i], t)
+        writer.finish()
+    return path
+
+
+def _record_by_record(path: Path) -> dict[str, Stream]:
+    """The streams of the path that gathers serialized messages, then decodes them."""
+    return {topic: decode_stream(raw) for topic, raw in scan_mcap(path, None).raws.items()}
+
+
+def assert_same_arrays(got: Stream, want: Stream) -> None:
+    """Equal streams, with equal dtypes and shapes too."""
+    assert_streams_equal(got, want)
+    assert got.log_time_ns.dtype == want.log_time_ns.dtype == np.int64
+    for name, values in want.fields.items():
+        assert got.fields[name].dtype == values.dtype and got.fields[name].shape == values.shape
+
+
+@pytest.mark.parametrize("compression", list(CompressionType))
+def test_mcap_decodes_chunks_into_arrays(tmp_path: Path, compression: CompressionType) -> None:
+    """An indexed MCAP of many chunks (any compression) decodes straight into arrays,
+    exactly as the written streams and as the gather-then-decode path."""
+    path = _write_chunked(tmp_path / "log.mcap", robot_streams(), compression=compression)
+    direct = read_mcap_direct(path, None)
+    assert direct is not None
+    scan, streams = direct
+    assert len(make_reader(path.open("rb")).get_summary().chunk_indexes) > 20
+    slow = _record_by_record(path)
+    assert list(streams) == list(slow) == sorted(s.topic for s in robot_streams())
+    for stream in robot_streams():
+        assert_same_arrays(streams[stream.topic], slow[stream.topic])
+        assert_streams_equal(streams[stream.topic], stream)
+        assert scan.topics[stream.topic].count == len(stream)
+
+
+def _wrench(topic: str, t: np.ndarray, rng: np.random.Generator, **kwargs: object) -> Stream:
+    values = rng.normal(size=(len(t), 6))
+    fields = {"force": values[:, :3], "torque": values[:, 3:]}
+    return make_stream(topic, WRENCH_STAMPED, fields, t, **kwargs)  # type: ignore[arg-type]
+
+
+def test_mcap_layout_changes_and_irregular_topics(tmp_path: Path) -> None:
+    """A topic whose layout changes mid-log, REP 145 flags on some or all rows, a topic on
+    two channels, one that starts late and pre-1970 stamps decode as record by record."""
+    t = clock(120, 500)
+    rng = np.random.default_rng(2)
+    first = {"position": rng.normal(size=(60, 3)), "velocity": rng.normal(size=(60, 3))}
+    then = {"position": rng.normal(size=(60, 3))}
+    quat = np.tile([0.0, 0.0, 0.0, 1.0], (120, 1))
+    quat[[3, 50, 51, 119]] = np.nan
+    imu = {"angular_velocity": rng.normal(size=(120, 3))}
+    imu["linear_acceleration"] = rng.normal(size=(120, 3))
+    before_1970 = np.arange(30) * 400_000_000 - 7_000_000_000
+    parts = [
+        make_stream("/js", JOINT_STATE, first, t[:60], names=("a", "b", "c")),
+        make_stream("/js", JOINT_STATE, then, t[60:], names=("a", "b", "c")),
+        make_stream("/imu", IMU, {**imu, "orientation": quat}, t, frame_id="imu"),
+        make_stream("/imu_no_q", IMU, imu, t),
+        _wrench("/split", t, rng),
+        _wrench("/late", clock(30, 500, offset_s=0.18), rng, header_ns=before_1970),
+    ]
+    path = _write_chunked(tmp_path / "log.mcap", parts, chunk_size=1500, split=("/split",))
+    direct = read_mcap_direct(path, None)
+    assert direct is not None
+    streams, slow = direct[1], _record_by_record(path)
+    for topic in slow:
+        assert_same_arrays(streams[topic], slow[topic])
+    assert np.isnan(streams["/js"].fields["velocity"][60:]).all()
+    assert "orientation" not in streams["/imu_no_q"].fields
+    assert np.isnan(streams["/imu"].fields["orientation"][[3, 50, 51, 119]]).all()
+    assert streams["/late"].header_stamp_ns[0] == -7_000_000_000
+    assert_streams_equal(read_log(path).streams["/split"], parts[4])
+
+
+def _big_endian_wrench(sec: int, nanosec: int, values: np.ndarray) -> bytes:
+    frame = b"odom\x00"
+    body = struct.pack(">iI", sec, nanosec)
+    body += struct.pack(">I", len(frame)) + frame
+    body += b"\x00" * (-len(body) % 8) + struct.pack(">6d", *values)
+    return bytes([0, 0, 0, 0]) + body  # CDR_BE encapsulation
+
+
+def test_mcap_big_endian_cdr(tmp_path: Path) -> None:
+    """Big-endian CDR messages decode to the values rosbags reads from them."""
+    stream = _wrench("/w", clock(80, 500), np.random.default_rng(3), frame_id="odom")
+    sec, nsec = np.divmod(stream.header_stamp_ns, 1_000_000_000)
+    values = np.hstack([stream.fields["force"], stream.fields["torque"]])
+    rows = [
+        _big_endian_wrench(int(s), int(n), v) for s, n, v in zip(sec, nsec, values, strict=True)
+    ]
+    path = _write_chunked(tmp_path / "be.mcap", [(stream, rows)], chunk_size=1000)
+    direct = read_mcap_direct(path, None)
+    assert direct is not None
+    raw = scan_mcap(path, None).raws["/w"]
+    assert_same_arrays(direct[1]["/w"], decode_stream(raw, vectorized=False))
+    assert_streams_equal(direct[1]["/w"], stream)
+
+
+def test_mcap_bad_chunk_crc_reads_record_by_record(tmp_path: Path) -> None:
+    """A chunk whose CRC does not match is left to the record-by-record read, which
+    reports the damage as before."""
+    path = _write_chunked(tmp_path / "log.mcap", robot_streams()[:2])
+    chunk = make_reader(path.open("rb")).get_summary().chunk_indexes[3]
+    data = bytearray(path.read_bytes())
+    data[chunk.chunk_start_offset + 33] ^= 0xFF  # the CRC field of the chunk record
+    path.write_bytes(bytes(data))
+    assert read_mcap_direct(path, None) is None
+    with pytest.raises(LogFormatError, match=r"truncated or corrupt MCAP file \(CRCValidation"):
+        read_log(path)
+
+
+def test_compiled_number_conversions_are_numpys() -> None:
+    """Every element kind, size and byte order converts as numpy's view(dtype).astype."""
+    buf = np.random.default_rng(6).integers(0, 256, size=2048).astype(np.uint8)
+    scratch = np.zeros(8, dtype=np.uint8)
+    for kind, code, sizes in (
+        (FLOAT, "f", (4, 8)),
+        (SIGNED, "i", (1, 2, 4, 8)),
+        (UNSIGNED, "u", (1, 2, 4, 8)),
+    ):
+        for size in sizes:
+            for big in (False, True):
+                dtype = np.dtype(f"{'>' if big else '<'}{code}{size}")
+                for p in range(0, 2000, 29):
+                    value = buf[p : p + size].view(dtype)
+                    got = _float(buf, p, kind, size, big, scratch)
+                    assert np.array_equal(value.astype(np.float64), [got], equal_nan=True)
+                    if kind != FLOAT:
+                        assert _int(buf, p, kind, size, big, scratch) == value.astype(np.int64)[0]

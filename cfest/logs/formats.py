@@ -23,6 +23,7 @@ from pathlib import Path
 
 from cfest.errors import LogFormatError, OutputError
 from cfest.logs.csv_log import read_csv_log, write_csv_log
+from cfest.logs.mcap_direct import read_mcap
 from cfest.logs.mcap_log import scan_mcap, write_mcap
 from cfest.logs.messages import decode_stream
 from cfest.logs.records import RawLog, TopicRequest
@@ -112,8 +113,11 @@ def read_log(
     requested = None if topics is None else TopicRequest(list(topics), list(optional))
     if kind == "csv":
         return read_csv_log(target, requested)
-    scan = scan_log(target, requested, salvage=salvage)
-    streams = {topic: decode_stream(raw) for topic, raw in scan.raws.items()}
+    if kind == "mcap":
+        scan, streams = read_mcap(target, requested, salvage=salvage)
+    else:
+        scan = scan_log(target, requested, salvage=salvage)
+        streams = {topic: decode_stream(raw) for topic, raw in scan.raws.items()}
     return RawLog(target, scan.format, scan.topics, streams, scan.salvaged)
 
 

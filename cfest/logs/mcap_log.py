@@ -25,6 +25,7 @@ from rosbags.typesys.store import Typestore
 from cfest.errors import CfestError, LogFormatError, OutputError
 from cfest.logs.atomic import atomic_output
 from cfest.logs.encode import encode_stream, message_order
+from cfest.logs.mcap_index import read_indexed_mcap
 from cfest.logs.mcap_salvage import check_magic, prefix_stream, why
 from cfest.logs.messages import SPECS
 from cfest.logs.records import RawMessages, TopicInfo, normalize_msgtype
@@ -32,7 +33,6 @@ from cfest.logs.scan import (
     Scan,
     attach_types,
     check_recovered,
-    read_indexed_mcap,
     salvage_summary,
     select_topics,
     times_only_sink,
@@ -59,7 +59,7 @@ def scan_mcap(
     check_magic(path)
     try:
         with path.open("rb") as f:
-            return _McapScan(path, requested, times_only).run(make_reader(f, validate_crcs=True), f)
+            return McapScan(path, requested, times_only).run(make_reader(f, validate_crcs=True), f)
     except CfestError:
         raise
     except Exception as err:  # the mcap library raises many kinds on a bad file
@@ -103,7 +103,7 @@ def read_mcap_prefix(
     Raises:
         TopicNotFound: A requested topic has no message before the damage.
     """
-    scan = _McapScan(path, requested, times_only)
+    scan = McapScan(path, requested, times_only)
     stream, cut = prefix_stream(path)
     stopped = cut or f"the end of the file, byte {path.stat().st_size} ({why(cause)})"
     try:
@@ -120,7 +120,12 @@ def read_mcap_prefix(
     return scan.result(), stopped
 
 
-class _McapScan:
+def decodable(raw: RawMessages) -> bool:
+    """Whether cfest decodes a topic's messages (else only their log times are kept)."""
+    return raw.encoding in _ENCODINGS and raw.msgtype in SPECS
+
+
+class McapScan:
     """One pass over MCAP records; a channel is set up when its first message comes.
 
     With a summary (the usual case) the topics and counts are known before
@@ -139,23 +144,23 @@ class _McapScan:
     def run(self, reader: Any, stream: Any = None) -> Scan:
         summary = None if isinstance(reader, NonSeekingReader) else reader.get_summary()
         if summary is not None and summary.statistics is not None and not self.times_only:
-            self._plan(summary)
+            self.plan(summary)
         indexed = (
             read_indexed_mcap(stream, summary, self.wanted) if self.planned and stream else None
         )
         if indexed is not None:
             for cid in indexed.first_seen:
                 channel = summary.channels[cid]
-                self._setup(summary.schemas.get(channel.schema_id), channel)
+                self.setup(summary.schemas.get(channel.schema_id), channel)
             for raw in self.raws.values():
-                indexed.fill(raw, raw.encoding in _ENCODINGS and raw.msgtype in SPECS)
+                indexed.fill(raw, decodable(raw))
             return self.result()
         topics = sorted(self.wanted) if self.planned else None
         sinks: dict[int, tuple[Any, ...]] = {}
         for schema, channel, message in reader.iter_messages(topics=topics, log_time_order=False):
             sink = sinks.get(channel.id)
             if sink is None:
-                sink = sinks[channel.id] = self._setup(schema, channel)
+                sink = sinks[channel.id] = self.setup(schema, channel)
             if not sink:
                 continue
             data = message.data
@@ -164,7 +169,13 @@ class _McapScan:
             sink[2](message.log_time)
         return self.result()
 
-    def _plan(self, summary: Any) -> None:
+    def plan(self, summary: Any) -> None:
+        """List every topic from the summary and pick the ones to decode.
+
+        Raises:
+            TopicNotFound: A requested topic is absent.
+            DataError: A requested topic has a type cfest does not decode.
+        """
         counts = summary.statistics.channel_message_counts
         for cid, channel in summary.channels.items():
             self._add_topic(summary.schemas.get(channel.schema_id), channel, counts.get(cid, 0))
@@ -178,7 +189,9 @@ class _McapScan:
             channel.topic, old.msgtype if old else msgtype, count + (old.count if old else 0)
         )
 
-    def _setup(self, schema: Any, channel: Any) -> tuple[Any, ...]:
+    def setup(self, schema: Any, channel: Any) -> tuple[Any, ...]:
+        """Start a channel's buffer (and keep its schema) at its first message; the
+        sink its messages go to (empty for a topic not read)."""
         if not self.planned:
             self._add_topic(schema, channel, 0)
         elif channel.topic not in self.wanted:
@@ -193,10 +206,15 @@ class _McapScan:
             if schema is not None and encoding in _ENCODINGS:
                 fmt = _SCHEMA_FORMATS.get(schema.encoding, "msg")
                 self.definitions.append((encoding, msgtype, fmt, schema.data.decode()))
-        decodable = raw.encoding in _ENCODINGS and msgtype in SPECS
-        return raw.sink() if decodable and not self.times_only else times_only_sink(raw)
+        return raw.sink() if decodable(raw) and not self.times_only else times_only_sink(raw)
 
     def result(self) -> Scan:
+        """The scan: the buffers of the topics to decode, with their typestores.
+
+        Raises:
+            TopicNotFound, DataError: As `plan`, for a file read without a summary.
+            LogFormatError: A schema does not parse.
+        """
         if not self.planned:
             self.topics = {
                 t: TopicInfo(t, i.msgtype, len(self.raws[t].log_time))
@@ -208,9 +226,9 @@ class _McapScan:
         raws = {}
         for topic in sorted(self.wanted):
             info = self.topics[topic]
-            raw = self.raws.get(topic) or RawMessages(
-                topic, info.msgtype, "cdr", None, str(self.path)
-            )
+            raw = self.raws.get(topic)
+            if raw is None or not decodable(raw):  # only log times were kept, if anything
+                raw = RawMessages(topic, info.msgtype, "cdr", None, str(self.path))
             if raw.encoding not in _ENCODINGS:
                 raise LogFormatError(
                     f"{self.path}: topic '{topic}' uses message encoding '{raw.encoding}'; "

@@ -1,0 +1,221 @@
+"""A stream's stamps made usable for alignment, and what that found: `clean_stream`.
+
+Rules 1-4 and 7 of `cfest.align`: pick the stamps, sort them, drop repeated
+stamps and messages holding NaN or Inf, put jittery stamps on their regular
+clock (`dejitter`), and report the rate, jitter and largest gap.
+
+The usual stream (stamps strictly increasing, every value finite) takes no
+copy: its rows are the messages themselves (`CleanStream.rows` is None).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+from cfest.errors import DataError
+from cfest.signals import Stream, StreamReport
+
+MIN_DEJITTER_RUN = 20
+_EXACT_LINE_SPAN = 2**46  # [ns]: a line fitted over less is exact to well under 0.25 ns
+
+
+@dataclass(frozen=True, slots=True)
+class TimelineReport(StreamReport):
+    """A stream's report as aligned, with the messages dropped for NaN/Inf values.
+
+    Attributes:
+        non_finite: Messages dropped for a NaN or Inf (rule 4).
+        isolated: Lone joint-state samples dropped (rule 6; joint-state stream only).
+    """
+
+    non_finite: int = 0
+    isolated: int = 0
+
+
+@dataclass(frozen=True, slots=True)
+class CleanStream:
+    """A stream's sorted, de-duplicated stamps and the message row of each.
+
+    Attributes:
+        stream: The stream.
+        t: (n,) int64 stamps, strictly increasing [ns].
+        rows: (n,) message index of each stamp, or None when it is 0..n-1.
+        report: What cleaning found.
+        median_step: ``np.median(np.diff(t))`` [ns] (0 for fewer than 2 stamps).
+    """
+
+    stream: Stream
+    t: np.ndarray
+    rows: np.ndarray | None
+    report: StreamReport
+    median_step: float
+
+    def values(self, name: str) -> np.ndarray:
+        """(n, ...) float64 values of a field at the kept messages (may be the field itself)."""
+        values = np.asarray(self.stream.fields[name], dtype=np.float64)
+        return values if self.rows is None else np.take(values, self.rows, axis=0)
+
+    def message_rows(self, keep: np.ndarray) -> np.ndarray:
+        """(k,) message index of the stamps `keep` indexes."""
+        return keep if self.rows is None else self.rows[keep]
+
+
+def medians(steps: np.ndarray) -> tuple[float, float]:
+    """``np.median(steps)`` and ``np.median(steps * 1e-9)`` of int64 `steps`, from one partition.
+
+    Scaling by 1e-9 keeps the order, so both medians come from the same middle
+    elements, averaged as `np.median` averages them.
+    """
+    n = len(steps)
+    half = n // 2
+    if n % 2:
+        middle = np.partition(steps, half)[half : half + 1]
+    else:
+        middle = np.partition(steps, [half - 1, half])[half - 1 : half + 1]
+    scaled = middle * 1e-9
+    return float(np.mean(middle)), float(np.mean(scaled))
+
+
+def dejitter(t: np.ndarray) -> tuple[np.ndarray, bool]:
+    """Stamps on a straight line per regular run, where the line fits within a quarter period.
+
+    Args:
+        t: (n,) strictly increasing stamps [ns].
+
+    Returns:
+        The regularized stamps (strictly increasing) and whether any run changed.
+    """
+    if len(t) < MIN_DEJITTER_RUN:
+        return t, False
+    steps = np.diff(t)
+    return _dejitter(t, steps, float(np.median(steps)))
+
+
+def _dejitter(t: np.ndarray, steps: np.ndarray, median: float) -> tuple[np.ndarray, bool]:
+    """`dejitter` given ``np.diff(t)`` and its median."""
+    if len(t) < MIN_DEJITTER_RUN:
+        return t, False
+    breaks = np.flatnonzero((steps > 1.5 * median) | (steps < 0.5 * median)) + 1
+    out, changed = t, False
+    for start, stop in zip(np.r_[0, breaks], np.r_[breaks, len(t)], strict=True):
+        if stop - start < MIN_DEJITTER_RUN:
+            continue
+        run = steps[start : stop - 1]
+        if t[stop - 1] - t[start] < _EXACT_LINE_SPAN and (run == run[0]).all():
+            continue  # already on its line: the fit gives back the same stamps
+        fitted = _fit(t[start:stop], median)
+        if fitted is not None:
+            if not np.array_equal(fitted, t[start:stop]):
+                out = t.copy() if out is t else out
+                out[start:stop] = fitted
+                changed = True
+    if not changed or np.any(np.diff(out) <= 0):
+        return t, False
+    return out, True
+
+
+def _fit(run: np.ndarray, median: float) -> np.ndarray | None:
+    """The stamps of a run on their least-squares line, or None if a stamp is a quarter
+    `median` or more off it; ``t0 + round(offset + slope * i)``, in place where it can."""
+    index = np.arange(len(run), dtype=np.float64)
+    local = (run - run[0]).astype(np.float64)
+    slope, offset = np.polyfit(index, local, 1)
+    line = np.multiply(index, slope, out=index)
+    line += offset  # offset + slope * i
+    off = np.abs(np.subtract(line, local, out=local), out=local)
+    if not np.max(off) < 0.25 * median:
+        return None
+    fitted = np.round(line, out=line).astype(np.int64)
+    fitted += run[0]
+    return fitted
+
+
+def clean_stream(
+    stream: Stream, source: str, regularize: bool = True, checked: Sequence[str] | None = None
+) -> CleanStream:
+    """Sorted, de-duplicated stamps of the messages whose `checked` fields (None: all) are
+    finite, dejittered if `regularize` (rules 1-4 and 7 of `cfest.align`).
+
+    Raises:
+        DataError: The stream has no messages.
+    """
+    stamps = np.asarray(stream.stamps(source), dtype=np.int64)
+    if stream.header_stamp_ns is not None and source == "header" and not stamps.any():
+        stamps = np.asarray(stream.log_time_ns, dtype=np.int64)
+    if len(stamps) == 0:
+        raise DataError(f"topic '{stream.topic}' has no messages")
+    steps = np.diff(stamps)
+    t, rows, out_of_order, duplicates = stamps, None, 0, 0
+    if not (steps > 0).all():
+        out_of_order = int(np.sum(stamps[1:] < np.maximum.accumulate(stamps)[:-1]))
+        order = np.argsort(stamps, kind="stable")
+        first = np.ones(len(order), dtype=bool)
+        first[1:] = np.diff(stamps[order]) != 0
+        t, rows = stamps[order][first], order[first]
+        duplicates = int(len(stamps) - first.sum())
+    finite = _finite_rows(stream, rows, checked)
+    if finite is not None:
+        t, rows = t[finite], (np.flatnonzero(finite) if rows is None else rows[finite])
+    if rows is not None:
+        steps = np.diff(t)
+    median, median_s = medians(steps) if len(steps) else (0.0, 0.0)
+    dejittered = False
+    if regularize:
+        t, dejittered = _dejitter(t, steps, median)
+    report = TimelineReport(
+        topic=stream.topic,
+        count=len(stamps),
+        rate_hz=1.0 / median_s if median_s > 0 else 0.0,
+        jitter_s=float(np.std(steps * 1e-9)) if len(steps) else 0.0,
+        largest_gap_s=float(steps.max() * 1e-9) if len(steps) else 0.0,
+        duplicates=duplicates,
+        out_of_order=out_of_order,
+        dejittered=dejittered,
+        non_finite=int(np.sum(~finite)) if finite is not None else 0,
+    )
+    if dejittered:
+        median = float(np.median(np.diff(t)))
+    return CleanStream(stream, t, rows, report, median)
+
+
+def _finite_rows(
+    stream: Stream, rows: np.ndarray | None, checked: Sequence[str] | None
+) -> np.ndarray | None:
+    """(n,) whether each of the given message rows (None: all) holds only finite values
+    in the checked fields; None when they all do."""
+    names = stream.fields if checked is None else [n for n in checked if n in stream.fields]
+    fields = [np.asarray(stream.fields[name], dtype=np.float64) for name in names]
+    if all(_all_finite(values) for values in fields):
+        return None
+    n = len(stream) if rows is None else len(rows)
+    finite = np.ones(n, dtype=bool)
+    for values in fields:
+        values = values if rows is None else values[rows]
+        finite &= np.isfinite(values.reshape(n, -1)).all(axis=1)
+    return finite
+
+
+def _all_finite(values: np.ndarray) -> bool:
+    """Whether every value is finite."""
+    return bool(_finite(np.ascontiguousarray(values, dtype=np.float64).reshape(-1).view(np.uint64)))
+
+
+_EXPONENT = np.uint64(0x7FF0_0000_0000_0000)
+
+
+@njit(cache=True, nogil=True)
+def _finite(bits: np.ndarray) -> bool:
+    """Whether no float64 (as its bits) is NaN or Inf: all exponent bits set (branch-free
+    blocks, so the loop vectorizes)."""
+    n = len(bits)
+    for start in range(0, n, 4096):
+        bad = 0
+        for k in range(start, min(start + 4096, n)):
+            bad |= (bits[k] & _EXPONENT) == _EXPONENT
+        if bad:
+            return False
+    return True
