@@ -240,7 +240,7 @@ def _congruence(C, D, P, E, out, n):
             out[j, i] = out[i, j]
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def pieces_means(F, h, gains, C, x0, z, edges, causal, tag):
     """Filter (and RTS-smooth) K channels of scalar measurements, restarted at `edges`.
 

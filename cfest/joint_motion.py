@@ -38,11 +38,13 @@ motion: ``q'' = u + d`` with ``d`` smooth (`smoothed_acceleration` with
 from __future__ import annotations
 
 import itertools
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
 
 from cfest.filtering import PieceSmoother, kinematic_model, smooth_pieces
+from cfest.parallel import default_workers
 
 MIN_PIECE_SAMPLES = 20  # touchdowns closer than this do not split the smoothers
 # Loose priors on [q, q', q'', q'''] at the start of a smoother run.
@@ -126,8 +128,8 @@ def joint_motion(
     names = ("position", "velocity", "acceleration")
     names += ("interval_velocity", "jerk") if extras else ()
     out = {name: np.empty(z.shape) for name in names}
-    # Joint by joint: the smoothers' full states of one joint at a time, not of all.
-    for j in range(z.shape[1]):
+
+    def smooth(j: int) -> None:  # one joint's full smoother states at a time, not all of them
         column = z[:, j : j + 1]
         mean = velocity_model.means(_prior(column, cuts, order), column, causal)[:, 0]
         out["position"][:, j], out["velocity"][:, j] = mean[:, 0], mean[:, 1]
@@ -140,6 +142,14 @@ def joint_motion(
         out["acceleration"][:, j] = mean[:, 2]
         if extras:
             out["jerk"][:, j] = mean[:, 3]
+
+    threads = min(default_workers(len(z)), z.shape[1])  # the compiled loops release the GIL
+    if threads > 1:
+        with ThreadPoolExecutor(threads) as pool:
+            list(pool.map(smooth, range(z.shape[1])))
+    else:
+        for j in range(z.shape[1]):
+            smooth(j)
     return JointMotion(
         position=out["position"],
         velocity=out["velocity"],
