@@ -19,6 +19,7 @@ carries ``v``.
 
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
@@ -30,9 +31,10 @@ from cfest.base_motion import BaseGeometry
 from cfest.contact_kinematics import contact_kinematics
 from cfest.filtering import smooth_switching
 from cfest.model import RobotModel
+from cfest.parallel import default_workers
 from cfest.world_kinematics import frame_twists, kinematic_tree
 
-ODOMETRY_CHUNK = 4096  # samples per batch of kinematics: bounds memory (6 * nv floats a sample)
+ODOMETRY_CHUNK = 8192  # samples per batch of kinematics: bounds memory (6 * nv floats a sample)
 
 
 @dataclass(frozen=True, slots=True)
@@ -75,10 +77,9 @@ def leg_odometry(
     pinv_axes = np.linalg.pinv(geometry.axes_world)  # (n, 3)
     velocity, height = np.zeros((t, n)), np.zeros(t)
     count = usable.sum(axis=1)
-    rows, data = np.flatnonzero(count), robot.data()
-    tree = kinematic_tree(robot.model)
-    for start in range(0, len(rows), ODOMETRY_CHUNK):
-        idx = rows[start : start + ODOMETRY_CHUNK]
+    rows, tree = np.flatnonzero(count), kinematic_tree(robot.model)
+
+    def chunk(idx: np.ndarray) -> None:  # rows `idx` of the stance samples
         base_q = np.zeros((len(idx), robot.nq_base))
         base_v = np.zeros((len(idx), robot.n_base))
         if geometry.free_flyer:
@@ -86,18 +87,23 @@ def leg_odometry(
             base_v[:, 3:6] = omega_base[idx]
         q = robot.configuration(base_q, joint_position[idx])
         v0 = robot.velocity(base_v, joint_velocity[idx])
-        points, feet = _ground_points(robot, tree, q, v0, data)  # (b, C, 3) each
+        points, feet = _ground_points(robot, tree, q, v0)  # (b, C, 3) each
         stance = usable[idx]
         velocity[idx] -= np.einsum("bc,bci->bi", stance, feet) @ pinv_axes.T  # the points rest
         height[idx] += np.einsum("bc,bc->b", stance, points[:, :, 2])
+
+    chunks = [rows[s : s + ODOMETRY_CHUNK] for s in range(0, len(rows), ODOMETRY_CHUNK)]
+    threads = default_workers(t) if tree is not None else 1  # the tree walk releases the GIL
+    with ThreadPoolExecutor(threads) as pool:
+        list(pool.map(chunk, chunks))
     nonzero = np.maximum(count, 1)
     return Odometry(velocity / nonzero[:, None], count, height / nonzero)
 
 
-def _ground_points(robot, tree, q, v, data) -> tuple[np.ndarray, np.ndarray]:
+def _ground_points(robot, tree, q, v) -> tuple[np.ndarray, np.ndarray]:
     """(b, C, 3) world position and no-slip velocity of each contact's ground point."""
     if tree is None:  # a joint the compiled tree walk does not cover
-        kin = contact_kinematics(robot, q, v, data, rates=False)
+        kin = contact_kinematics(robot, q, v, rates=False)
         every = np.arange(len(q))
         feet = [kin.point_velocity(c, every, v) for c in range(len(robot.contact_frames))]
         return kin.point_world, np.stack(feet, axis=1)

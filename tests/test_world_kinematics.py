@@ -109,8 +109,8 @@ def test_frame_twists_give_the_jacobian_point_velocities():
     from cfest.leg_odometry import _ground_points
 
     q, v = _random_states(ROBOT.model, 300, seed=5)
-    points, feet = _ground_points(ROBOT, kinematic_tree(ROBOT.model), q, v, ROBOT.data())
-    ref_points, ref_feet = _ground_points(ROBOT, None, q, v, ROBOT.data())
+    points, feet = _ground_points(ROBOT, kinematic_tree(ROBOT.model), q, v)
+    ref_points, ref_feet = _ground_points(ROBOT, None, q, v)
     assert np.max(np.abs(points - ref_points)) < 1e-12
     assert np.max(np.abs(feet - ref_feet)) < 1e-12
     assert np.max(np.abs(feet)) > 0.1  # the feet do move
