@@ -23,6 +23,7 @@ import pinocchio as pin
 from cfest.errors import ModelMismatch
 from cfest.model import RobotModel
 from cfest.signals import SignalSet
+from cfest.world_kinematics import frame_positions, kinematic_tree
 
 
 @dataclass(frozen=True, slots=True)
@@ -128,6 +129,11 @@ def _placements(
 ) -> tuple[np.ndarray, list[np.ndarray]]:
     """World positions (T, len(at), 3) of frames `at`, rotations (T, 3, 3) of `oriented`."""
     model, data = robot.model, robot.data()
+    tree = kinematic_tree(model)
+    if tree is not None and not oriented:  # positions only: the compiled tree walk
+        joint = np.array([model.frames[f].parentJoint for f in at], dtype=np.int64)
+        offset = np.array([model.frames[f].placement.translation for f in at]).reshape(-1, 3)
+        return frame_positions(tree, q, joint, offset), []
     positions = np.empty((len(q), len(at), 3))
     rotations = [np.empty((len(q), 3, 3)) for _ in oriented]
     if not at and not oriented:

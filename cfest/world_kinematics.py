@@ -153,6 +153,14 @@ def frame_twists(
     return placed, twist
 
 
+def frame_positions(
+    tree: KinematicTree, q: np.ndarray, frame_joint: np.ndarray, frame_translation: np.ndarray
+) -> np.ndarray:
+    """(B, F, 3) world positions of frames [m], nothing else computed."""
+    none = np.zeros((0, 6, tree.nv))
+    return _run(tree, q, None, frame_joint, frame_translation, none, none, np.zeros((0, 0, 6)))
+
+
 def _run(tree, q, v, frame_joint, frame_translation, J, dJ, twist) -> np.ndarray:
     placed = np.empty((len(q), len(frame_joint), 3))
     _kernel(

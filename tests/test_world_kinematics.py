@@ -11,7 +11,7 @@ from cfest.config import load_config
 from cfest.contact_kinematics import _pinocchio_pass, contact_kinematics
 from cfest.model import load_model
 from cfest.sim.quadruped import solo12_urdf
-from cfest.world_kinematics import kinematic_tree, world_kinematics
+from cfest.world_kinematics import frame_positions, kinematic_tree, world_kinematics
 
 ROBOT = load_model(load_config(BIPED))
 
@@ -114,3 +114,14 @@ def test_frame_twists_give_the_jacobian_point_velocities():
     assert np.max(np.abs(points - ref_points)) < 1e-12
     assert np.max(np.abs(feet - ref_feet)) < 1e-12
     assert np.max(np.abs(feet)) > 0.1  # the feet do move
+
+
+def test_frame_positions_equal_pinocchio():
+    """Positions alone equal pinocchio's frame placements."""
+    model = ROBOT.model
+    frames = [*ROBOT.contact_frames, ROBOT.base_frame]
+    q, v = _random_states(model, 100, seed=2)
+    joint = np.array([model.frames[f].parentJoint for f in frames])
+    offset = np.array([model.frames[f].placement.translation for f in frames])
+    placed = frame_positions(kinematic_tree(model), q, joint, offset)
+    assert np.max(np.abs(placed - _pinocchio_reference(model, q, v, frames)[2])) < 1e-12
