@@ -175,19 +175,7 @@ def _unpack(packed, k, P, n):
 @njit(cache=True)
 def _predict_cov(F, Q, P, FP, out, n):
     """``FP = F P`` and ``out = FP Fᵀ + Q`` (symmetric, n × n; `out` may be `P`)."""
-    for i in range(n):
-        for j in range(n):
-            s = 0.0
-            for k in range(n):
-                s += F[i, k] * P[k, j]
-            FP[i, j] = s
-    for i in range(n):
-        for j in range(i, n):
-            s = 0.0
-            for k in range(n):
-                s += FP[i, k] * F[j, k]
-            out[i, j] = s + Q[i, j]
-            out[j, i] = out[i, j]
+    _congruence(F, P, Q, FP, out, n)
 
 
 @njit(cache=True, inline="always")
@@ -224,7 +212,7 @@ def _solve_rts_gain(Pp, FP, A, C, n):
 
 @njit(cache=True)
 def _congruence(C, D, P, E, out, n):
-    """``out = P + C D Cᵀ`` (symmetric, n × n); `E` is scratch."""
+    """``E = C D`` and ``out = P + E Cᵀ`` (symmetric, n × n; `out` may be `D`, not `P`)."""
     for i in range(n):
         for j in range(n):
             s = 0.0
