@@ -133,16 +133,7 @@ def _switching_backward(F, Q, packed, mean, std, n):
         _predict_cov(F, Q, P, FP, Pp, n)
         _solve_rts_gain(Pp, FP, D, C, n)
         for c in range(n_ch):
-            for i in range(n):
-                s = 0.0
-                for j in range(n):
-                    s += F[i, j] * mean[k, c, j]
-                d[i] = mean[k + 1, c, i] - s
-            for i in range(n):
-                s = 0.0
-                for j in range(n):
-                    s += C[i, j] * d[j]
-                mean[k, c, i] += s
+            _rts_mean(F, C, mean, k, c, d, n)
         for i in range(n):
             for j in range(n):
                 D[i, j] = Ps[i, j] - Pp[i, j]
@@ -278,21 +269,27 @@ def pieces_means(F, h, gains, C, x0, z, edges, causal, tag):
 
 
 @njit(cache=True, inline="always")
+def _rts_mean(F, C, mean, k, c, tmp, n):
+    """RTS step of channel c: ``mean[k, c] += C (mean[k + 1, c] − F mean[k, c])``."""
+    for i in range(n):
+        s = 0.0
+        for j in range(n):
+            s += F[i, j] * mean[k, c, j]
+        tmp[i] = mean[k + 1, c, i] - s
+    for i in range(n):
+        s = 0.0
+        for j in range(n):
+            s += C[i, j] * tmp[j]
+        mean[k, c, i] += s
+
+
+@njit(cache=True, inline="always")
 def _pieces_backward(F, C, mean, a, b, steady, tmp, n):
     """RTS pass over the filtered means of piece ``[a, b)``, in place."""
     for k in range(b - 2, a - 1, -1):
-        j = min(k - a, steady)
+        Ck = C[min(k - a, steady)]
         for c in range(mean.shape[1]):
-            for i in range(n):
-                s = 0.0
-                for l in range(n):
-                    s += F[i, l] * mean[k, c, l]
-                tmp[i] = mean[k + 1, c, i] - s
-            for i in range(n):
-                s = 0.0
-                for l in range(n):
-                    s += C[j, i, l] * tmp[l]
-                mean[k, c, i] += s
+            _rts_mean(F, Ck, mean, k, c, tmp, n)
 
 
 @njit(cache=True)
