@@ -13,9 +13,11 @@ tests check both agree). Contact Jacobians are LOCAL_WORLD_ALIGNED and the
 drift is the classical acceleration of the contact constraint (`cfest.model`),
 so ``f`` is the force on the robot in world axes.
 
-Work is batched: per chunk of samples, one pinocchio pass for kinematics
-(`cfest.contact_kinematics`), one batched RNEA, and per contact pattern one vectorized
-solve per limb and one for the forces (`cfest.split`).
+Work is batched: per chunk of samples, one compiled pass for the contact kinematics
+(`cfest.contact_kinematics`) of the samples with a contact in stance, one batched
+pinocchio RNEA, and per contact pattern one vectorized solve per limb and one for the
+forces (`cfest.split`). Flight samples have no contact and no forces: they need only
+their RNEA base rows, kept as a diagnostic.
 """
 
 from __future__ import annotations
@@ -260,12 +262,12 @@ def _solve_into(
             _put_flight(out, target, flight, b)
         picked = np.flatnonzero(stance)
         if len(picked):
-            rows_ = np.arange(sl.start, sl.stop)[picked]
-            q, v, a_base = state.q[rows_], state.v[rows_], state.a[rows_, :n]
-            contact = job.contact[rows_]
+            idx = np.arange(sl.start, sl.stop)[picked]
+            q, v, a_base = state.q[idx], state.v[idx], state.a[idx, :n]
+            contact = job.contact[idx]
             kin = contact_kinematics(robot, q, v, data)
             a_star, problems = constraint_consistent_acceleration(
-                robot, kin, a_base, job.swing[rows_], contact
+                robot, kin, a_base, job.swing[idx], contact
             )
             tau_b = rnea_batch(robot, q, v, a_star, pool)[:, :n]  # Zhang et al., eq. (25)
             part = solve_contacts(problems, tau_b, kin, contact.shape, job.split, job.friction)
