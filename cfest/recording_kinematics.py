@@ -1,16 +1,17 @@
 """Where things are in the world, for drawing a recording.
 
-`scene_kinematics` runs pinocchio forward kinematics over the reconstructed
+`scene_kinematics` runs forward kinematics over the reconstructed
 configurations and returns what a recording draws: the base origin at every
 sample (its height is plotted, the total wrench is drawn there) and each
 contact's ground point at the drawn samples (the contact forces start there).
 It also turns force sensor readings into the world frame. Pure functions, no IO.
 
-The per-sample loops are deliberate: pinocchio has no batched forward
-kinematics, and one pass costs about 1-2 us a sample for a small robot
-(benchmarks/bench_recording.py). Only what is needed runs at every sample: the
-base (none for a free-flyer, whose base position is ``q[:3]``) and the frames of
-force sensors not in the world frame.
+Frame positions come from the compiled tree walk (`cfest.world_kinematics`).
+Rotations, needed only for force sensors not in the world frame, and models
+with joints the walk does not cover take one pinocchio pass per sample. Only
+what is needed runs at every sample: the base (none for a free-flyer, whose
+base position is ``q[:3]``) and the frames of force sensors not in the world
+frame.
 """
 
 from __future__ import annotations
