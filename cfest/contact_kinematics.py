@@ -42,6 +42,12 @@ def support_masks(robot: RobotModel) -> np.ndarray:
     return mask
 
 
+def _rows_cols(a: np.ndarray, idx: np.ndarray | slice, cols: np.ndarray) -> np.ndarray:
+    """``a[idx][:, :, cols]`` of a (B, 6, nv) array, by two `np.take` (faster than indexing)."""
+    rows = a[idx] if isinstance(idx, slice) else np.take(a, idx, axis=0)
+    return np.take(rows, cols, axis=2)
+
+
 def _cross_columns(p: np.ndarray, w: np.ndarray) -> np.ndarray:
     """(B, 3, N) ``p x w`` for (B, 3) p and (B, 3, N) columns w."""
     px, py, pz = p[:, 0, None], p[:, 1, None], p[:, 2, None]
@@ -88,7 +94,7 @@ class ContactKinematics:
         """(b, 3, len(cols)) LOCAL_WORLD_ALIGNED Jacobian of contact `c`'s ground point."""
         idx = slice(None) if idx is None else idx
         cols = np.arange(self.support.shape[1]) if cols is None else cols
-        jw = self.joint_jacobian_world[idx][:, :, cols] * self.support[c, cols]
+        jw = _rows_cols(self.joint_jacobian_world, idx, cols) * self.support[c, cols]
         point = self.centre_world[idx, c] - np.array([0.0, 0.0, self.radius[c]])
         return jw[:, :3] - _cross_columns(point, jw[:, 3:])
 
@@ -99,8 +105,8 @@ class ContactKinematics:
         idx = slice(None) if idx is None else idx
         cols = np.flatnonzero(self.support[c])
         v = self.velocity[idx][:, cols]
-        twist = np.einsum("bin,bn->bi", self.joint_jacobian_world[idx][:, :, cols], v)
-        rate = np.einsum("bin,bn->bi", self.joint_jacobian_rate_world[idx][:, :, cols], v)
+        twist = np.einsum("bin,bn->bi", _rows_cols(self.joint_jacobian_world, idx, cols), v)
+        rate = np.einsum("bin,bn->bi", _rows_cols(self.joint_jacobian_rate_world, idx, cols), v)
         centre = self.centre_world[idx, c]
         point = centre - np.array([0.0, 0.0, self.radius[c]])
         omega = twist[:, 3:]
@@ -115,7 +121,9 @@ class ContactKinematics:
         point ``p`` moves at ``v_O + omega x p``.
         """
         cols = np.flatnonzero(self.support[c])
-        twist = np.einsum("bin,bn->bi", self.joint_jacobian_world[idx][:, :, cols], v[:, cols])
+        twist = np.einsum(
+            "bin,bn->bi", _rows_cols(self.joint_jacobian_world, idx, cols), v[:, cols]
+        )
         point = self.centre_world[idx, c] - np.array([0.0, 0.0, self.radius[c]])
         return twist[:, :3] + np.cross(twist[:, 3:], point)
 
