@@ -163,9 +163,14 @@ def joint_motion(
 
 def _smoother(dt, cuts, t: int, order: int, density: float, sigma: float) -> PieceSmoother:
     """The shared gains of a chain-of-integrators smoother with a loose prior, restarted at `cuts`."""
+    return PieceSmoother(_model(order, dt, density, sigma), np.array([0, *cuts, t]))
+
+
+def _model(order: int, dt: float, density: float, sigma: float):
+    """The chain-of-integrators model with the loose prior every piece starts from."""
     kf = kinematic_model(order, dt, density, sigma)
     kf.P = np.diag(np.square(PRIOR_STD[:order]))
-    return PieceSmoother(kf, np.array([0, *cuts, t]))
+    return kf
 
 
 def _prior(z: np.ndarray, cuts, order: int) -> np.ndarray:
@@ -235,12 +240,8 @@ def _acceleration(z, dt, cuts, position_noise, snap, causal):
 
 def _run(z, dt: float, cuts, order: int, density: float, sigma: float, causal: bool):
     """Smoothed (T, J, order) states and (T, order) stds, restarted at `cuts` (loose prior)."""
-    kf = kinematic_model(order, dt, density, sigma)
-    kf.P = np.diag(np.square(PRIOR_STD[:order]))
-    starts = np.array([0, *cuts])
-    x0 = np.zeros((len(starts), z.shape[1], order))
-    x0[:, :, 0] = z[starts]
-    res = smooth_pieces(kf, x0, z, tuple(cuts), causal=causal)
+    kf = _model(order, dt, density, sigma)
+    res = smooth_pieces(kf, _prior(z, cuts, order), z, tuple(cuts), causal=causal)
     return res.mean, res.std
 
 

@@ -287,7 +287,7 @@ CASES = [
          r"topic '/imu/data' not in log .*log\.bag; topics: /contact/left_foot"),
     Case("missing_topic_csv", _from(lambda s: without(s, IMU_T), "log.csv"), 1,
          r"topic '/imu/data' not in CSV .*log\.csv"),
-    Case("missing_reference_topic_rrd", _from(lambda s: without(s, "/ground_truth/base_pose"), "log.mcap", "--rrd", "x.rrd"), 1,
+    Case("missing_reference_topic_rrd", lambda base, d: estimate(written(without(list(base.streams), "/ground_truth/base_pose"), d), d, "--rrd", str(d / "x.rrd")), 1,
          r"topic '/ground_truth/base_pose' \(topics\.base_pose\) not in log .*log\.mcap"),
     # The table alone reads no ground truth: a log without it is estimated.
     Case("missing_reference_topic", _from(lambda s: without(s, "/ground_truth/base_pose")), 0, None),
