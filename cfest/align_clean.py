@@ -120,18 +120,39 @@ def _dejitter(t: np.ndarray, steps: np.ndarray, median: float) -> tuple[np.ndarr
 
 def _fit(run: np.ndarray, median: float) -> np.ndarray | None:
     """The stamps of a run on their least-squares line, or None if a stamp is a quarter
-    `median` or more off it; ``t0 + round(offset + slope * i)``, in place where it can."""
-    index = np.arange(len(run), dtype=np.float64)
-    local = (run - run[0]).astype(np.float64)
-    slope, offset = np.polyfit(index, local, 1)
-    line = np.multiply(index, slope, out=index)
-    line += offset  # offset + slope * i
-    off = np.abs(np.subtract(line, local, out=local), out=local)
-    if not np.max(off) < 0.25 * median:
-        return None
-    fitted = np.round(line, out=line).astype(np.int64)
-    fitted += run[0]
-    return fitted
+    `median` or more off it: ``t0 + round(offset + slope * i)``."""
+    fitted = np.empty_like(run)
+    return fitted if _fit_line(run, 0.25 * median, fitted) else None
+
+
+@njit(cache=True, nogil=True)
+def _fit_line(run: np.ndarray, tolerance: float, out: np.ndarray) -> bool:
+    """`_fit` into `out`; False (out unspecified) if a stamp is `tolerance` or more off.
+
+    The least-squares line of ``run`` against the index ``i`` is fitted to what
+    is left after an integer step ``s`` is taken out, ``r_i = run[i] - run[0] -
+    i s`` (exact in int64 and small), in closed form with both centred:
+    ``slope = S_ir / S_ii``, ``S_ii = n (n^2 - 1) / 12``. Fitting the small
+    remainder keeps the line exact to far below a nanosecond.
+    """
+    n = len(run)
+    step = (run[n - 1] - run[0]) // (n - 1)
+    mean_i = 0.5 * (n - 1)
+    total = 0.0
+    for k in range(n):
+        total += float(run[k] - run[0] - k * step)
+    mean_r = total / n
+    s_ir = 0.0
+    for k in range(n):
+        s_ir += (k - mean_i) * (float(run[k] - run[0] - k * step) - mean_r)
+    slope = s_ir / (n * (n * n - 1.0) / 12.0)
+    offset = mean_r - slope * mean_i
+    for k in range(n):
+        line = offset + slope * k
+        if not abs(line - float(run[k] - run[0] - k * step)) < tolerance:
+            return False
+        out[k] = run[0] + k * step + np.int64(np.round(line))
+    return True
 
 
 def clean_stream(

@@ -1,10 +1,11 @@
 """Batched contact-point kinematics: `cfest.model.contact_point_kinematics` for many samples.
 
 The world-frame joint Jacobian ``J_w`` (spatial velocities at the world
-origin, pinocchio's ``data.J``) and its time derivative come from one
-vectorized pass over the kinematic tree for the whole batch
-(`cfest.world_kinematics`); the contact-point quantities follow by vectorized
-algebra, only for the contacts and columns a caller asks for.
+origin, pinocchio's ``data.J``), and for each contact frame its body's twist
+``J_w v`` and bias acceleration ``dJ_w v``, come from one compiled pass over
+the kinematic tree for the whole batch (`cfest.world_kinematics`); the
+contact-point quantities follow by vectorized algebra, only for the contacts
+and columns a caller asks for.
 
 For a contact whose frame (a ball's centre, or a point foot) is at ``c``, the
 ground point is ``p = c - r e_z`` (r = 0 for a point foot). With ``J_w``
@@ -27,7 +28,7 @@ import pinocchio as pin
 
 from cfest.errors import UsageError
 from cfest.model import RobotModel
-from cfest.world_kinematics import kinematic_tree, world_kinematics
+from cfest.world_kinematics import frame_motion, frame_positions_and_jacobian, kinematic_tree
 
 
 def support_masks(robot: RobotModel) -> np.ndarray:
@@ -64,8 +65,11 @@ class ContactKinematics:
 
     Attributes:
         joint_jacobian_world: (B, 6, nv) pinocchio's ``data.J`` (linear; angular).
-        joint_jacobian_rate_world: (B, 6, nv) its time derivative ``data.dJ``;
-            None when built without rates.
+        contact_twist: (B, C, 6) spatial velocity ``[v_O; ω]`` of each contact
+            frame's body (``J_w v`` over its supporting joints); None when built
+            without rates.
+        contact_bias: (B, C, 6) its bias acceleration ``dJ_w v`` (the spatial
+            acceleration with every joint acceleration 0); None without rates.
         centre_world: (B, C, 3) contact frame origins [m].
         velocity: (B, nv) the velocities.
         base_origin_world: (B, 3) base link origin [m].
@@ -74,7 +78,8 @@ class ContactKinematics:
     """
 
     joint_jacobian_world: np.ndarray
-    joint_jacobian_rate_world: np.ndarray | None
+    contact_twist: np.ndarray | None
+    contact_bias: np.ndarray | None
     centre_world: np.ndarray
     velocity: np.ndarray
     base_origin_world: np.ndarray
@@ -100,13 +105,10 @@ class ContactKinematics:
 
     def contact_drift(self, c: int, idx: np.ndarray | None = None) -> np.ndarray:
         """(b, 3) drift of contact `c`: ``J a + drift = 0`` while it holds [m/s^2]."""
-        if self.joint_jacobian_rate_world is None:
+        if self.contact_twist is None or self.contact_bias is None:
             raise UsageError("contact drift needs kinematics built with rates=True")
         idx = slice(None) if idx is None else idx
-        cols = np.flatnonzero(self.support[c])
-        v = self.velocity[idx][:, cols]
-        twist = np.einsum("bin,bn->bi", _rows_cols(self.joint_jacobian_world, idx, cols), v)
-        rate = np.einsum("bin,bn->bi", _rows_cols(self.joint_jacobian_rate_world, idx, cols), v)
+        twist, rate = self.contact_twist[idx, c], self.contact_bias[idx, c]
         centre = self.centre_world[idx, c]
         point = centre - np.array([0.0, 0.0, self.radius[c]])
         omega = twist[:, 3:]
@@ -153,9 +155,9 @@ def contact_kinematics(
 ) -> ContactKinematics:
     """Kinematics of a batch of samples (see the module docstring).
 
-    The world Jacobians, their rates and the contact (and, for a non-free-flyer,
-    base) frame positions come from one vectorized pass over the kinematic tree
-    (`cfest.world_kinematics`). A model with a joint that pass does not cover
+    The world Jacobians, the contact bodies' twists and bias accelerations and
+    the contact (and, for a non-free-flyer, base) frame positions come from one
+    compiled pass over the kinematic tree (`cfest.world_kinematics`). A model with a joint that pass does not cover
     takes one pinocchio call per sample (``computeJointJacobiansTimeVariation``,
     or ``computeJointJacobians`` without `rates`, and ``updateFramePlacement``),
     with the same result.
@@ -164,29 +166,47 @@ def contact_kinematics(
         robot: The model.
         q: (B, nq) configurations; v: (B, nv) velocities.
         data: Pinocchio data to reuse.
-        rates: Also compute the Jacobian's time derivative (needed for
-            `ContactKinematics.contact_drift`); without it that field is None.
+        rates: Also compute the contact bodies' twists and bias accelerations
+            (needed for `ContactKinematics.contact_drift`); without them those
+            fields are None.
     """
     free = robot.is_free_flyer
     frames = [*robot.contact_frames, *([] if free else [robot.base_frame])]
+    n_contacts = len(robot.contact_frames)
     tree = kinematic_tree(robot.model)
     if tree is not None:
         joint = np.array([robot.model.frames[f].parentJoint for f in frames])
         offset = np.array([robot.model.frames[f].placement.translation for f in frames])
-        jw, djw, placed = world_kinematics(tree, q, v if rates else None, joint, offset)
+        if rates:
+            jw, placed, twist, bias = frame_motion(tree, q, v, joint, offset)
+            twist, bias = twist[:, :n_contacts], bias[:, :n_contacts]
+        else:
+            jw, placed = frame_positions_and_jacobian(tree, q, joint, offset)
+            twist = bias = None
     else:
         jw, djw, placed = _pinocchio_pass(robot, q, v, data, frames, rates)
-    n_contacts = len(robot.contact_frames)
+        twist, bias = _body_motion(robot, jw, djw, v) if rates else (None, None)
     origin = np.array(q[:, :3], dtype=float) if free else placed[:, n_contacts]
     return ContactKinematics(
         jw,
-        djw,
+        twist,
+        bias,
         placed[:, :n_contacts],
         np.asarray(v, float),
         origin,
         robot.contact_radius,
         support_masks(robot),
     )
+
+
+def _body_motion(
+    robot: RobotModel, jw: np.ndarray, djw: np.ndarray, v: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """(B, C, 6) twist ``J_w v`` and bias ``dJ_w v`` of each contact's body, from the Jacobians."""
+    support = support_masks(robot)
+    twist = np.einsum("bin,cn,bn->bci", jw, support, v)
+    bias = np.einsum("bin,cn,bn->bci", djw, support, v)
+    return twist, bias
 
 
 def _pinocchio_pass(robot, q, v, data, frames, rates):

@@ -35,7 +35,7 @@ from cfest.errors import DataError, UsageError
 from cfest.forces import ForceEstimate
 from cfest.model import RobotModel
 from cfest.oracle import ContactSpaceTerms, contact_space_terms, joint_partition
-from cfest.parallel import default_workers, map_ranges, split_ranges
+from cfest.parallel import default_workers, map_ranges, shared_empty, split_ranges
 from cfest.small_solve import full_rank_solve
 from cfest.split import (
     DEFAULT_FRICTION,
@@ -204,18 +204,15 @@ def estimate_forces(
     t = len(state)
     job = _Job(robot, state, contact, swing, split, friction, stance_only)
     count = default_workers(t) if workers is None else max(1, int(workers))
-    out = empty_solution(t, contact.shape[1], robot.n_base)
-    if count > 1:
-        ranges = split_ranges(t, count, CHUNK)
+    if count > 1:  # each process writes its range straight into the shared arrays
+        out = empty_solution(t, contact.shape[1], robot.n_base, empty=shared_empty)
 
-        def here(job: _Job, rows: slice, progress: Callable[[float], None] | None) -> None:
+        def solve(job: _Job, rows: slice, progress: Callable[[float], None] | None = None) -> None:
             _solve_into(job, rows, out, progress)
 
-        results = map_ranges(_solve_range, job, ranges, progress, local=here)
-        for rows, part in zip(ranges[1:], results[1:], strict=True):
-            _put(out, rows, part)
-        del results
+        map_ranges(solve, job, split_ranges(t, count, CHUNK), progress, local=solve)
     else:
+        out = empty_solution(t, contact.shape[1], robot.n_base)
         _solve_into(job, slice(0, t), out, progress)
     return build_estimate(
         robot, state, contact, touchdown, out, split=split, friction=friction, extra=metadata
@@ -235,31 +232,22 @@ class _Job:
     stance_only: bool = False
 
 
-def _solve_range(job: _Job, rows: slice) -> ContactSolution:
-    """Eq. (25) on the samples `rows` (in a worker process): their joined solution."""
-    out = empty_solution(rows.stop - rows.start, job.contact.shape[1], job.robot.n_base)
-    _solve_into(job, rows, out, None, offset=rows.start)
-    return out
-
-
 def _solve_into(
     job: _Job,
     rows: slice,
     out: ContactSolution,
     progress: Callable[[float], None] | None = None,
-    offset: int = 0,
 ) -> None:
-    """Eq. (25) on the samples `rows`, `CHUNK` at a time, written into ``out[row - offset]``."""
+    """Eq. (25) on the samples `rows`, `CHUNK` at a time, written into `out`."""
     robot, state, n = job.robot, job.state, job.robot.n_base
     data, pool = robot.data(), pin.ModelPool(robot.model, 1) if hasattr(pin, "ModelPool") else None
     for start in range(rows.start, rows.stop, CHUNK):
         sl = slice(start, min(start + CHUNK, rows.stop))
-        target = slice(sl.start - offset, sl.stop - offset)
         stance = job.contact[sl].any(axis=1)
         flight = np.flatnonzero(~stance)
         if len(flight):  # no contact: no forces, and b only for the diagnostics
             b = None if job.stance_only else _flight_b(job, sl.start + flight, pool)
-            _put_flight(out, target, flight, b)
+            _put_flight(out, sl, flight, b)
         picked = np.flatnonzero(stance)
         if len(picked):
             idx = np.arange(sl.start, sl.stop)[picked]
@@ -272,7 +260,7 @@ def _solve_into(
             tau_b = rnea_batch(robot, q, v, a_star, pool)[:, :n]  # Zhang et al., eq. (25)
             part = solve_contacts(problems, tau_b, kin, contact.shape, job.split, job.friction)
             for f in fields(ContactSolution):
-                getattr(out, f.name)[target][picked] = getattr(part, f.name)
+                getattr(out, f.name)[sl][picked] = getattr(part, f.name)
         if progress is not None:
             progress((sl.stop - rows.start) / max(rows.stop - rows.start, 1))
 
@@ -295,17 +283,19 @@ def _put_flight(out: ContactSolution, target: slice, flight: np.ndarray, b) -> N
     out.residual[target][flight] = np.linalg.norm(b, axis=1)
 
 
-def empty_solution(t: int, c: int, n: int) -> ContactSolution:
-    """A `ContactSolution` of `t` samples to fill (uninitialized)."""
+def empty_solution(
+    t: int, c: int, n: int, empty: Callable[..., np.ndarray] = np.empty
+) -> ContactSolution:
+    """A `ContactSolution` of `t` samples to fill (uninitialized arrays from `empty`)."""
     return ContactSolution(
-        force=np.empty((t, c, 3)),
-        observable=np.empty((t, c), dtype=bool),
-        split_force=np.empty((t, c, 3)),
-        total_force=np.empty((t, 3)),
-        total_moment=np.empty((t, 3)),
-        total_observable=np.empty((t, 6), dtype=bool),
-        residual=np.empty(t),
-        generalized_force=np.empty((t, n)),
+        force=empty((t, c, 3)),
+        observable=empty((t, c), dtype=bool),
+        split_force=empty((t, c, 3)),
+        total_force=empty((t, 3)),
+        total_moment=empty((t, 3)),
+        total_observable=empty((t, 6), dtype=bool),
+        residual=empty(t),
+        generalized_force=empty((t, n)),
     )
 
 

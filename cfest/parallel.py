@@ -4,7 +4,9 @@ Eq. (25) is solved sample by sample, so a long log splits into ranges that
 do not depend on each other. `map_ranges` solves the first range in this
 process and the others in forked worker processes. A forked worker inherits
 the inputs (its pages are shared with this process until written, nothing is
-copied or pickled on the way in) and sends back only its results.
+copied or pickled on the way in). Results too large to send back are written
+into arrays from `shared_empty`, whose pages the workers and this process
+share.
 
 Forking is used only where the OS offers it (Linux, macOS) and for logs of at
 least `PARALLEL_MIN_SAMPLES`; otherwise the ranges run one after the other
@@ -13,12 +15,15 @@ here, with the same result. ``CFEST_WORKERS`` sets the number of processes.
 
 from __future__ import annotations
 
+import mmap
 import multiprocessing
 import os
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 from typing import Any, TypeVar
+
+import numpy as np
 
 from cfest.errors import CfestError, UsageError
 
@@ -66,6 +71,20 @@ def split_ranges(total: int, parts: int, align: int = 1) -> list[slice]:
     blocks = -(-total // align)
     per = -(-blocks // max(parts, 1)) * align
     return [slice(start, min(start + per, total)) for start in range(0, total, max(per, 1))]
+
+
+def shared_empty(shape: int | tuple[int, ...], dtype: Any = np.float64) -> np.ndarray:
+    """An uninitialized array that forked workers write into and this process reads.
+
+    Its memory is an anonymous shared mapping: a worker forked after it was
+    made writes the same pages this process sees, so nothing is pickled back.
+    """
+    shape = (shape,) if isinstance(shape, int) else tuple(shape)
+    dtype = np.dtype(dtype)
+    size = int(np.prod(shape)) * dtype.itemsize
+    if size == 0:
+        return np.empty(shape, dtype)
+    return np.frombuffer(mmap.mmap(-1, size), dtype).reshape(shape)
 
 
 def _run(key: int, rows: slice) -> Any:

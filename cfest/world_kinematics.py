@@ -16,6 +16,7 @@ Per joint ``i`` with parent ``λ(i)``, placement ``λMi`` and motion ``Mj(q)``::
     Jcol = [R s_v + p × (R s_w); R s_w]         (motion subspace S = [s_v; s_w], local)
     ov_i = ov_λ + Σ Jcol v                      (body spatial velocity, world)
     dJcol = ov_i ×m Jcol,   [v; w] ×m [v'; w'] = [w × v' + v × w'; w × w']
+    oa_i = oa_λ + Σ dJcol v                     (bias acceleration dJ v, world)
 
 as in pinocchio's forward pass. The joints covered are the revolute (about x,
 y, z or any axis; about x, y or z also unbounded), prismatic (x, y, z or any axis) and the
@@ -153,6 +154,37 @@ def frame_twists(
     return placed, twist
 
 
+def frame_motion(
+    tree: KinematicTree,
+    q: np.ndarray,
+    v: np.ndarray,
+    frame_joint: np.ndarray,
+    frame_translation: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """`world_kinematics` without ``dJ``: its product with ``v`` per frame instead.
+
+    Returns:
+        (B, 6, nv) ``J``, (B, F, 3) frame positions [m], (B, F, 6) twists of
+        the frames' bodies (as `frame_twists`) and (B, F, 6) their bias
+        accelerations ``dJ v`` over the supporting joints: the spatial
+        acceleration at the world origin when every joint acceleration is 0.
+    """
+    b, f = len(q), len(frame_joint)
+    J = np.zeros((b, 6, tree.nv))
+    twist, bias = np.empty((b, f, 6)), np.empty((b, f, 6))
+    none = np.zeros((0, 6, tree.nv))
+    placed = _run(tree, q, v, frame_joint, frame_translation, J, none, twist, bias)
+    return J, placed, twist, bias
+
+
+def frame_positions_and_jacobian(
+    tree: KinematicTree, q: np.ndarray, frame_joint: np.ndarray, frame_translation: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """(B, 6, nv) ``J`` and (B, F, 3) frame positions [m]: `world_kinematics` without ``v``."""
+    J, _, placed = world_kinematics(tree, q, None, frame_joint, frame_translation)
+    return J, placed
+
+
 def frame_positions(
     tree: KinematicTree, q: np.ndarray, frame_joint: np.ndarray, frame_translation: np.ndarray
 ) -> np.ndarray:
@@ -161,8 +193,9 @@ def frame_positions(
     return _run(tree, q, None, frame_joint, frame_translation, none, none, np.zeros((0, 0, 6)))
 
 
-def _run(tree, q, v, frame_joint, frame_translation, J, dJ, twist) -> np.ndarray:
+def _run(tree, q, v, frame_joint, frame_translation, J, dJ, twist, bias=None) -> np.ndarray:
     placed = np.empty((len(q), len(frame_joint), 3))
+    bias = np.zeros((0, 0, 6)) if bias is None else bias
     _kernel(
         tree.parent,
         tree.kind,
@@ -179,22 +212,28 @@ def _run(tree, q, v, frame_joint, frame_translation, J, dJ, twist) -> np.ndarray
         dJ,
         placed,
         twist,
+        bias,
     )
     return placed
 
 
 @njit(cache=True, nogil=True)
 def _kernel(
-    parent, kind, axis, idx_q, idx_v, PR, Pt, q, v, frame_joint, frame_t, J, dJ, placed, twist
-):
-    """The tree walk; `J` (B or 0, 6, nv), `dJ` and `twist` (B, F, 6) are filled when not empty."""
+    parent, kind, axis, idx_q, idx_v, PR, Pt, q, v, frame_joint, frame_t, J, dJ, placed, twist,
+    bias,
+):  # fmt: skip
+    """The tree walk; `J` (B or 0, 6, nv), `dJ`, `twist` and `bias` (B, F, 6) are filled
+    when not empty."""
     n = len(parent)
-    store_J, rates, twists = len(J) > 0, len(dJ) > 0, len(twist) > 0
+    store_J, store_dJ, twists, biases = len(J) > 0, len(dJ) > 0, len(twist) > 0, len(bias) > 0
+    rates = store_dJ or biases
     moving = rates or twists
     scratch = np.zeros((6, J.shape[2]))
     R = np.zeros((n, 3, 3))
     p = np.zeros((n, 3))
     ov = np.zeros((n, 6))
+    oa = np.zeros((n, 6))
+    column = np.empty(6)
     A = np.empty((3, 3))
     M = np.empty((3, 3))
     w = np.empty(3)
@@ -203,56 +242,8 @@ def _kernel(
     for k in range(len(q)):
         Jk = J[k] if store_J else scratch
         for i in range(1, n):
-            lam = parent[i]
-            # A = R_λ · λR_i, p_i = p_λ + R_λ · λt_i
-            for r in range(3):
-                for c in range(3):
-                    A[r, c] = (
-                        R[lam, r, 0] * PR[i, 0, c]
-                        + R[lam, r, 1] * PR[i, 1, c]
-                        + R[lam, r, 2] * PR[i, 2, c]
-                    )
-                p[i, r] = (
-                    p[lam, r]
-                    + R[lam, r, 0] * Pt[i, 0]
-                    + R[lam, r, 1] * Pt[i, 1]
-                    + R[lam, r, 2] * Pt[i, 2]
-                )
-            iq, iv = idx_q[i], idx_v[i]
-            nvj = 1
-            if kind[i] == PRISMATIC:
-                R[i] = A
-                for r in range(3):
-                    s = A[r, 0] * axis[i, 0] + A[r, 1] * axis[i, 1] + A[r, 2] * axis[i, 2]
-                    p[i, r] += s * q[k, iq]
-                    Jk[r, iv] = s
-                    Jk[3 + r, iv] = 0.0
-            elif kind[i] == FREE_FLYER:
-                _quaternion_matrix(q[k, iq + 3], q[k, iq + 4], q[k, iq + 5], q[k, iq + 6], M)
-                _matmul3(A, M, R[i])
-                for r in range(3):
-                    p[i, r] += A[r, 0] * q[k, iq] + A[r, 1] * q[k, iq + 1] + A[r, 2] * q[k, iq + 2]
-                for c in range(3):
-                    for r in range(3):
-                        w[r] = R[i, r, c]
-                        Jk[r, iv + c] = w[r]
-                        Jk[3 + r, iv + c] = 0.0
-                        Jk[3 + r, iv + 3 + c] = w[r]
-                    _cross_into(p[i], w, Jk[:3, iv + 3 + c])
-                nvj = 6
-            else:
-                if kind[i] == REVOLUTE:
-                    cq, sq = np.cos(q[k, iq]), np.sin(q[k, iq])
-                else:
-                    cq, sq = q[k, iq], q[k, iq + 1]
-                _axis_matrix(axis[i], cq, sq, M)
-                _matmul3(A, M, R[i])
-                for r in range(3):
-                    w[r] = (
-                        R[i, r, 0] * axis[i, 0] + R[i, r, 1] * axis[i, 1] + R[i, r, 2] * axis[i, 2]
-                    )
-                    Jk[3 + r, iv] = w[r]
-                _cross_into(p[i], w, Jk[:3, iv])
+            lam, iv = parent[i], idx_v[i]
+            nvj = _place(i, kind, axis, idx_q, idx_v, PR, Pt, parent, q[k], R, p, Jk, A, M, w)
             if moving:
                 for r in range(6):
                     acc = ov[lam, r]
@@ -260,8 +251,14 @@ def _kernel(
                         acc += Jk[r, c] * v[k, c]
                     ov[i, r] = acc
             if rates:
+                for r in range(6):
+                    oa[i, r] = oa[lam, r]
                 for c in range(iv, iv + nvj):
-                    _motion_cross(ov[i], Jk[:, c], dJ[k, :, c])
+                    _motion_cross(ov[i], Jk[:, c], column)
+                    for r in range(6):
+                        oa[i, r] += column[r] * v[k, c]
+                        if store_dJ:
+                            dJ[k, r, c] = column[r]
         for f in range(len(frame_joint)):
             j = frame_joint[f]
             for r in range(3):
@@ -274,6 +271,58 @@ def _kernel(
             if twists:
                 for r in range(6):
                     twist[k, f, r] = ov[j, r]
+            if biases:
+                for r in range(6):
+                    bias[k, f, r] = oa[j, r]
+
+
+@njit(cache=True, inline="always")
+def _place(i, kind, axis, idx_q, idx_v, PR, Pt, parent, qk, R, p, Jk, A, M, w):
+    """Joint i's world placement ``R[i], p[i]`` from its parent's, and its columns of ``Jk``;
+    returns its velocity dimension. `A`, `M` (3, 3) and `w` (3,) are scratch."""
+    lam = parent[i]
+    # A = R_λ · λR_i, p_i = p_λ + R_λ · λt_i
+    for r in range(3):
+        for c in range(3):
+            A[r, c] = (
+                R[lam, r, 0] * PR[i, 0, c] + R[lam, r, 1] * PR[i, 1, c] + R[lam, r, 2] * PR[i, 2, c]
+            )
+        p[i, r] = (
+            p[lam, r] + R[lam, r, 0] * Pt[i, 0] + R[lam, r, 1] * Pt[i, 1] + R[lam, r, 2] * Pt[i, 2]
+        )
+    iq, iv = idx_q[i], idx_v[i]
+    if kind[i] == PRISMATIC:
+        R[i] = A
+        for r in range(3):
+            s = A[r, 0] * axis[i, 0] + A[r, 1] * axis[i, 1] + A[r, 2] * axis[i, 2]
+            p[i, r] += s * qk[iq]
+            Jk[r, iv] = s
+            Jk[3 + r, iv] = 0.0
+        return 1
+    if kind[i] == FREE_FLYER:
+        _quaternion_matrix(qk[iq + 3], qk[iq + 4], qk[iq + 5], qk[iq + 6], M)
+        _matmul3(A, M, R[i])
+        for r in range(3):
+            p[i, r] += A[r, 0] * qk[iq] + A[r, 1] * qk[iq + 1] + A[r, 2] * qk[iq + 2]
+        for c in range(3):
+            for r in range(3):
+                w[r] = R[i, r, c]
+                Jk[r, iv + c] = w[r]
+                Jk[3 + r, iv + c] = 0.0
+                Jk[3 + r, iv + 3 + c] = w[r]
+            _cross_into(p[i], w, Jk[:3, iv + 3 + c])
+        return 6
+    if kind[i] == REVOLUTE:
+        cq, sq = np.cos(qk[iq]), np.sin(qk[iq])
+    else:
+        cq, sq = qk[iq], qk[iq + 1]
+    _axis_matrix(axis[i], cq, sq, M)
+    _matmul3(A, M, R[i])
+    for r in range(3):
+        w[r] = R[i, r, 0] * axis[i, 0] + R[i, r, 1] * axis[i, 1] + R[i, r, 2] * axis[i, 2]
+        Jk[3 + r, iv] = w[r]
+    _cross_into(p[i], w, Jk[:3, iv])
+    return 1
 
 
 @njit(cache=True, inline="always")

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from fractions import Fraction
+
 import numpy as np
 import pytest
 from conftest import (
@@ -15,7 +17,7 @@ from conftest import (
 )
 
 from cfest.align import MIN_DEJITTER_RUN, TimelineReport, align, dejitter
-from cfest.align_clean import _all_finite, clean_stream, medians
+from cfest.align_clean import _all_finite, _fit, clean_stream, medians
 from cfest.align_resample import Resampler
 from cfest.errors import ConfigError, DataError, ModelMismatch, TopicNotFound
 from cfest.signals import BOOL, FLOAT64_MULTI_ARRAY, IMU, JOINT_STATE, SignalSet, Stream
@@ -367,6 +369,27 @@ def test_dejitter_equals_fitting_every_run() -> None:
         got, changed = dejitter(t)
         want, want_changed = _fitted_per_run(t)
         assert changed == want_changed and np.array_equal(got, want)
+
+
+def _exact_line(t: np.ndarray) -> np.ndarray:
+    """The least-squares line through the stamps, in exact rational arithmetic, rounded
+    half to even as np.round does."""
+    n, y = len(t), [int(v - t[0]) for v in t]
+    s_i, s_ii = n * (n - 1) // 2, (n - 1) * n * (2 * n - 1) // 6
+    s_y, s_iy = sum(y), sum(i * v for i, v in enumerate(y))
+    den = n * s_ii - s_i * s_i
+    slope, offset = Fraction(n * s_iy - s_i * s_y, den), Fraction(s_y * s_ii - s_i * s_iy, den)
+    return t[0] + np.array([round(offset + slope * i) for i in range(n)], dtype=np.int64)
+
+
+@pytest.mark.parametrize("n", [MIN_DEJITTER_RUN, 3000, 60_000])
+def test_fitted_line_is_exact(n: int) -> None:
+    """The fitted stamps are the exact least-squares line rounded, on long runs of large
+    stamps too (where np.polyfit's rounding errors move some stamps by 1 ns)."""
+    rng = np.random.default_rng(n)
+    t = T0_NS + np.arange(n, dtype=np.int64) * 1_000_037 + rng.integers(-90_000, 90_000, n)
+    assert np.array_equal(_fit(t, 1e6), _exact_line(t))
+    assert _fit(t, 1.5e5) is None  # a stamp is 90 us off its line: more than a quarter period
 
 
 def test_finite_check() -> None:

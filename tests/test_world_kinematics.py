@@ -8,7 +8,7 @@ import pytest
 from conftest import BIPED
 
 from cfest.config import load_config
-from cfest.contact_kinematics import _pinocchio_pass, contact_kinematics
+from cfest.contact_kinematics import _body_motion, _pinocchio_pass, contact_kinematics
 from cfest.model import load_model
 from cfest.sim.quadruped import solo12_urdf
 from cfest.world_kinematics import frame_positions, kinematic_tree, world_kinematics
@@ -98,8 +98,11 @@ def test_contact_kinematics_paths_agree():
     kin = contact_kinematics(ROBOT, q, v)
     frames = [*ROBOT.contact_frames, ROBOT.base_frame]
     jw, djw, placed = _pinocchio_pass(ROBOT, q, v, ROBOT.data(), frames, rates=True)
+    twist, bias = _body_motion(ROBOT, jw, djw, v)
     assert np.max(np.abs(kin.joint_jacobian_world - jw)) < 1e-12
-    assert np.max(np.abs(kin.joint_jacobian_rate_world - djw)) < 1e-11
+    assert np.max(np.abs(kin.contact_twist - twist)) < 1e-11
+    assert np.max(np.abs(kin.contact_bias - bias)) < 1e-10
+    assert np.max(np.abs(bias)) > 1.0  # the feet do accelerate
     assert np.max(np.abs(kin.centre_world - placed[:, :2])) < 1e-12
     assert np.max(np.abs(kin.base_origin_world - placed[:, 2])) < 1e-12
 

@@ -13,13 +13,13 @@ from __future__ import annotations
 
 import os
 import threading
-import zlib
 from array import array
 from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from isal.isal_zlib import crc32  # zlib's CRC-32, about 5x faster
 
 from cfest.logs.records import RawMessages
 
@@ -195,7 +195,7 @@ def chunk_records(blob: bytes, chunk: Any) -> np.ndarray | None:
     )
     if records is None or len(records) != chunk.uncompressed_size:
         return None
-    if crc != 0 and zlib.crc32(records) != crc:
+    if crc != 0 and crc32(records) != crc:
         return None
     return np.frombuffer(records, dtype=np.uint8)
 
