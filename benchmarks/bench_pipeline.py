@@ -59,6 +59,7 @@ from bench_filter import filterpy_run
 from long_logs import BIPED_ROBOT, LONG_S, REUSE_HELP, BenchLog, biped_log, quadruped_log
 from mcap.reader import make_reader
 
+import cfest as cfest_package
 from cfest.cli import return_freed_memory
 from cfest.contact_state import touchdown_windows
 from cfest.filtering import kinematic_model, smooth_shared
@@ -229,7 +230,14 @@ def run_fast(log: BenchLog, folder: Path, record: bool) -> tuple[StageClock, Est
 
 
 def cli_seconds(log: BenchLog, folder: Path) -> float:
-    """Wall time of the real ``cfest estimate ... -o x.parquet`` command (imports included)."""
+    """Wall time of the real ``cfest estimate ... -o x.parquet`` command (imports included).
+
+    cfest's modules are byte-compiled first, as ``pip install`` does for a regular
+    install: an editable install under ``PYTHONDONTWRITEBYTECODE`` (set on some
+    machines) would otherwise compile every module again at each start (~0.5 s).
+    """
+    package = Path(cfest_package.__file__).parent
+    subprocess.run([sys.executable, "-m", "compileall", "-q", str(package)], check=True)
     cfest = Path(sys.executable).with_name("cfest")
     command = [str(cfest), "estimate", str(log.path), "--robot", str(BIPED_ROBOT)]
     command += ["-o", str(folder / "cli.parquet"), "--force"]

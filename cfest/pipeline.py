@@ -96,6 +96,10 @@ def run_estimate(
     or a schedule alone opens contact late and closes it early or late, and
     eq. (3) holds only while the foot is really loaded (EQUATIONS.md, traps).
 
+    With the paper's method, eq. (25) is solved only where some foot is in
+    stance: in flight the forces are 0, and the inverse-dynamics diagnostics
+    (``forces.metadata["diagnostics"]``, never written out) are NaN.
+
     Args:
         path: The log (MCAP, ROS 1 bag, ROS 2 bag directory or CSV).
         robot: The robot model (`cfest.model.load_model`).
@@ -118,7 +122,7 @@ def run_estimate(
     # off (EQUATIONS.md): the first pass keeps each stance longer, the second
     # ends it where the estimated normal force does.
     candidate = extend_contact(contact, signals.stamp_ns)
-    partial = options.method == "paper"  # the first pass solves the stance samples only
+    partial = options.method == "paper"  # eq. (25) is solved at the stance samples only
     forces = _estimate(robot, signals, state, candidate, swing, options, report, partial)
     refined = refine_contact(candidate, forces, weight=robot.weight)
     state_changes = not np.array_equal(refined, contact)  # the state was filtered with `contact`
@@ -129,7 +133,7 @@ def run_estimate(
             report("filter", 1.0)
             if options.swing_acc != "reference":  # the commands alone do not depend on the state
                 swing = _swing_acceleration(signals, robot, state, options)
-        forces = _estimate(robot, signals, state, refined, swing, options, report)
+        forces = _estimate(robot, signals, state, refined, swing, options, report, partial)
     forces = select_contacts(forces, options.contacts)
     if signals.segments is not None and len(signals.segments) > 1:
         notes.append(

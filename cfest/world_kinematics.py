@@ -242,8 +242,56 @@ def _kernel(
     for k in range(len(q)):
         Jk = J[k] if store_J else scratch
         for i in range(1, n):
-            lam, iv = parent[i], idx_v[i]
-            nvj = _place(i, kind, axis, idx_q, idx_v, PR, Pt, parent, q[k], R, p, Jk, A, M, w)
+            lam = parent[i]
+            # A = R_λ · λR_i, p_i = p_λ + R_λ · λt_i
+            for r in range(3):
+                for c in range(3):
+                    A[r, c] = (
+                        R[lam, r, 0] * PR[i, 0, c]
+                        + R[lam, r, 1] * PR[i, 1, c]
+                        + R[lam, r, 2] * PR[i, 2, c]
+                    )
+                p[i, r] = (
+                    p[lam, r]
+                    + R[lam, r, 0] * Pt[i, 0]
+                    + R[lam, r, 1] * Pt[i, 1]
+                    + R[lam, r, 2] * Pt[i, 2]
+                )
+            iq, iv = idx_q[i], idx_v[i]
+            nvj = 1
+            if kind[i] == PRISMATIC:
+                R[i] = A
+                for r in range(3):
+                    s = A[r, 0] * axis[i, 0] + A[r, 1] * axis[i, 1] + A[r, 2] * axis[i, 2]
+                    p[i, r] += s * q[k, iq]
+                    Jk[r, iv] = s
+                    Jk[3 + r, iv] = 0.0
+            elif kind[i] == FREE_FLYER:
+                _quaternion_matrix(q[k, iq + 3], q[k, iq + 4], q[k, iq + 5], q[k, iq + 6], M)
+                _matmul3(A, M, R[i])
+                for r in range(3):
+                    p[i, r] += A[r, 0] * q[k, iq] + A[r, 1] * q[k, iq + 1] + A[r, 2] * q[k, iq + 2]
+                for c in range(3):
+                    for r in range(3):
+                        w[r] = R[i, r, c]
+                        Jk[r, iv + c] = w[r]
+                        Jk[3 + r, iv + c] = 0.0
+                        Jk[3 + r, iv + 3 + c] = w[r]
+                    _cross_into(p[i], w, Jk[:3, iv + 3 + c])
+                nvj = 6
+            else:
+                if kind[i] == REVOLUTE:
+                    cq, sq = np.cos(q[k, iq]), np.sin(q[k, iq])
+                else:
+                    cq, sq = q[k, iq], q[k, iq + 1]
+                _axis_matrix(axis[i], cq, sq, M)
+                _matmul3(A, M, R[i])
+                for r in range(3):
+                    w[r] = (
+                        R[i, r, 0] * axis[i, 0] + R[i, r, 1] * axis[i, 1] + R[i, r, 2] * axis[i, 2]
+                    )
+                    Jk[3 + r, iv] = w[r]
+                _cross_into(p[i], w, Jk[:3, iv])
             if moving:
                 for r in range(6):
                     acc = ov[lam, r]
@@ -274,55 +322,6 @@ def _kernel(
             if biases:
                 for r in range(6):
                     bias[k, f, r] = oa[j, r]
-
-
-@njit(cache=True, inline="always")
-def _place(i, kind, axis, idx_q, idx_v, PR, Pt, parent, qk, R, p, Jk, A, M, w):
-    """Joint i's world placement ``R[i], p[i]`` from its parent's, and its columns of ``Jk``;
-    returns its velocity dimension. `A`, `M` (3, 3) and `w` (3,) are scratch."""
-    lam = parent[i]
-    # A = R_λ · λR_i, p_i = p_λ + R_λ · λt_i
-    for r in range(3):
-        for c in range(3):
-            A[r, c] = (
-                R[lam, r, 0] * PR[i, 0, c] + R[lam, r, 1] * PR[i, 1, c] + R[lam, r, 2] * PR[i, 2, c]
-            )
-        p[i, r] = (
-            p[lam, r] + R[lam, r, 0] * Pt[i, 0] + R[lam, r, 1] * Pt[i, 1] + R[lam, r, 2] * Pt[i, 2]
-        )
-    iq, iv = idx_q[i], idx_v[i]
-    if kind[i] == PRISMATIC:
-        R[i] = A
-        for r in range(3):
-            s = A[r, 0] * axis[i, 0] + A[r, 1] * axis[i, 1] + A[r, 2] * axis[i, 2]
-            p[i, r] += s * qk[iq]
-            Jk[r, iv] = s
-            Jk[3 + r, iv] = 0.0
-        return 1
-    if kind[i] == FREE_FLYER:
-        _quaternion_matrix(qk[iq + 3], qk[iq + 4], qk[iq + 5], qk[iq + 6], M)
-        _matmul3(A, M, R[i])
-        for r in range(3):
-            p[i, r] += A[r, 0] * qk[iq] + A[r, 1] * qk[iq + 1] + A[r, 2] * qk[iq + 2]
-        for c in range(3):
-            for r in range(3):
-                w[r] = R[i, r, c]
-                Jk[r, iv + c] = w[r]
-                Jk[3 + r, iv + c] = 0.0
-                Jk[3 + r, iv + 3 + c] = w[r]
-            _cross_into(p[i], w, Jk[:3, iv + 3 + c])
-        return 6
-    if kind[i] == REVOLUTE:
-        cq, sq = np.cos(qk[iq]), np.sin(qk[iq])
-    else:
-        cq, sq = qk[iq], qk[iq + 1]
-    _axis_matrix(axis[i], cq, sq, M)
-    _matmul3(A, M, R[i])
-    for r in range(3):
-        w[r] = R[i, r, 0] * axis[i, 0] + R[i, r, 1] * axis[i, 1] + R[i, r, 2] * axis[i, 2]
-        Jk[3 + r, iv] = w[r]
-    _cross_into(p[i], w, Jk[:3, iv])
-    return 1
 
 
 @njit(cache=True, inline="always")
