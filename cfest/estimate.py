@@ -44,6 +44,7 @@ from cfest.split import (
     ContactSolution,
     solve_contacts,
 )
+from cfest.stance_kernel import BlockTable, constraint_rows
 from cfest.state import RobotState
 
 __all__ = [
@@ -90,7 +91,8 @@ def constraint_consistent_acceleration(
     """``q''* = [p''; theta_S''; theta_C'']`` with the stance joints from eq. (3).
 
     ``theta_C'' = -J_thetaC^+ (J_pC p'' + drift)`` is solved limb by limb
-    (limbs sharing a joint are solved together).
+    (limbs sharing a joint are solved together), in one compiled pass
+    (`cfest.stance_kernel`); near-singular samples by the SVD pseudo-inverse.
 
     Returns:
         (B, nv) accelerations, and per stance pattern (stance, sample indices,
@@ -100,19 +102,33 @@ def constraint_consistent_acceleration(
     a = np.zeros((len(contact), robot.nv))
     a[:, :n] = base_acceleration
     a[:, robot.joint_idx_v] = swing_acceleration
+    patterns = list(contact_patterns(contact))
+    pattern = np.zeros(len(contact), dtype=np.int64)
+    for p, (_, idx) in enumerate(patterns):
+        pattern[idx] = p
+    table = BlockTable([limb_blocks(robot, stance) for stance, _ in patterns])
+    G, bad = constraint_rows(kin, a, n, pattern, table)  # Zhang et al., eq. (3)
     problems = []
-    for stance, idx in contact_patterns(contact):
-        base_rows = {}
-        for members, joints in limb_blocks(robot, stance):
-            cols = np.concatenate([np.arange(n), joints])
-            jac = np.concatenate([kin.contact_jacobian(c, idx, cols) for c in members], axis=1)
-            drift = np.concatenate([kin.contact_drift(c, idx) for c in members], axis=1)
-            rhs = -(np.einsum("bin,bn->bi", jac[:, :, :n], base_acceleration[idx]) + drift)
-            a[np.ix_(idx, joints)] = _solve_small(jac[:, :, n:], rhs)  # Zhang et al., eq. (3)
-            base_rows.update({c: jac[:, 3 * i : 3 * i + 3, :n] for i, c in enumerate(members)})
-        G = np.swapaxes(np.concatenate([base_rows[c] for c in stance], axis=1), 1, 2)
-        problems.append((stance, idx, G))
+    for stance, idx in patterns:
+        cols = np.array([3 * c + r for c in stance for r in range(3)])
+        trouble = idx[bad[idx]]
+        if len(trouble):  # near-singular limbs: the SVD pseudo-inverse
+            _pinv_stance_joints(robot, kin, a, trouble, stance)
+        problems.append((stance, idx, np.take(np.take(G, idx, axis=0), cols, axis=2)))
     return a, problems
+
+
+def _pinv_stance_joints(
+    robot: RobotModel, kin: ContactKinematics, a: np.ndarray, idx: np.ndarray, stance: tuple
+) -> None:
+    """Eq. (3) at samples `idx` of one stance pattern, limb by limb, with `_solve_small`."""
+    n = robot.n_base
+    for members, joints in limb_blocks(robot, stance):
+        cols = np.concatenate([np.arange(n), joints])
+        jac = np.concatenate([kin.contact_jacobian(c, idx, cols) for c in members], axis=1)
+        drift = np.concatenate([kin.contact_drift(c, idx) for c in members], axis=1)
+        rhs = -(np.einsum("bin,bn->bi", jac[:, :, :n], a[idx, :n]) + drift)
+        a[np.ix_(idx, joints)] = _solve_small(jac[:, :, n:], rhs)
 
 
 def rnea_batch(

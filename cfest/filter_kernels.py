@@ -163,7 +163,7 @@ def _unpack(packed, k, P, n):
             q += 1
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _predict_cov(F, Q, P, FP, out, n):
     """``FP = F P`` and ``out = FP Fᵀ + Q`` (symmetric, n × n; `out` may be `P`)."""
     _congruence(F, P, Q, FP, out, n)
@@ -201,7 +201,7 @@ def _solve_rts_gain(Pp, FP, A, C, n):
             C[j, col] = FP[col, j]
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _congruence(C, D, P, E, out, n):
     """``E = C D`` and ``out = P + E Cᵀ`` (symmetric, n × n; `out` may be `D`, not `P`)."""
     for i in range(n):

@@ -485,3 +485,43 @@ def test_worker_processes_equal_one_process(biped_jog_log, monkeypatch, stance_o
             getattr(one, name), getattr(three, name), equal_nan=name != "observable"
         )
     assert np.array_equal(one.contact_force_world, three.contact_force_world, equal_nan=True)
+
+
+def test_stance_joint_accelerations_equal_pinv(robot: RobotModel) -> None:
+    """Eq. (3) from the compiled kernel equals ``-pinv(J_thetaC) (J_pC p'' + drift)`` per
+    sample, with G = J_pC^T, on random states; straight knees included, which make a
+    point-foot limb singular and are handed to the SVD fallback."""
+    from cfest.estimate import constraint_consistent_acceleration, limb_blocks
+    from cfest.oracle import stacked_contact_kinematics
+    from cfest.stance_kernel import BlockTable, constraint_rows
+
+    rng = np.random.default_rng(8)
+    t, n, C = 60, robot.n_base, len(robot.contact_frames)
+    q, v = random_states(robot, rng, t)
+    knees = [i for i, name in enumerate(robot.joint_names) if "knee" in name or "KFE" in name]
+    q[::3][:, robot.joint_idx_q[knees]] = 0.0  # every third sample: legs straight
+    contact = rng.random((t, C)) < 0.6
+    contact[~contact.any(axis=1), 0] = True
+    a_base, swing = rng.standard_normal((t, n)), rng.standard_normal((t, len(robot.joint_names)))
+    kin = contact_kinematics(robot, q, v)
+    a, problems = constraint_consistent_acceleration(robot, kin, a_base, swing, contact)
+    seen = 0
+    for stance, idx, G in problems:
+        for row, k in enumerate(idx):
+            _, J, drift = stacked_contact_kinematics(robot, q[k], v[k], list(stance))
+            swing_v, stance_v = joint_partition(robot, list(stance))
+            want = np.zeros(robot.nv)
+            want[:n], want[swing_v] = a_base[k], a[k, swing_v]
+            want[stance_v] = -np.linalg.pinv(J[:, stance_v], rcond=1e-9) @ (
+                J[:, :n] @ a_base[k] + drift
+            )
+            np.testing.assert_allclose(a[k], want, atol=1e-8 * max(1.0, np.abs(want).max()))
+            np.testing.assert_allclose(G[row], J[:, :n].T, atol=1e-12)
+            seen += 1
+    assert seen == t
+    one = np.zeros(t, dtype=np.int64)  # every sample as all-stance: the singular ones flagged
+    table = BlockTable([limb_blocks(robot, range(C))])
+    _, bad = constraint_rows(kin, np.zeros((t, robot.nv)), n, one, table)
+    assert not bad[1::3].any()
+    if not robot.contact_radius.any():  # a ball's ground point is off the straight leg's line
+        assert bad[::3].all()
