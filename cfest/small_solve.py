@@ -39,43 +39,56 @@ def full_rank_solve(A: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarra
 @njit(cache=True)
 def _solve_batch(A, b, tol, x, bad):
     p, m = A.shape[1], A.shape[2]
+    W, V = np.empty((max(p, m), min(p, m))), np.empty((min(p, m), max(p, m)))
+    y, xs = np.empty(max(p, m)), np.empty(max(p, m))
+    for s in range(A.shape[0]):
+        if solve_one(A[s], p, m, b[s], tol, W, V, y, xs):
+            for i in range(m):
+                x[s, i] = xs[i]
+        else:
+            bad[s] = True
+
+
+@njit(cache=True, inline="always")
+def solve_one(A, p, m, b, tol, W, V, y, x):
+    """``x[:m] = A[:p, :m]⁺ b[:p]`` for one sample; False (x unspecified) where R is too
+    close to singular. Scratch: `W` (max(p, m), min(p, m)) and `V` (min(p, m),
+    max(p, m)), exactly (they hold R and the reflectors); `y` and `x` of at least
+    max(p, m)."""
     tall = p >= m
     rows, cols = (p, m) if tall else (m, p)
-    W = np.empty((rows, cols))  # A or Aᵀ, overwritten by R and the reflectors
-    V = np.empty((cols, rows))  # reflector k in V[k, k:]
-    y = np.empty(rows)
-    for s in range(A.shape[0]):
+    for i in range(rows):
+        for j in range(cols):
+            W[i, j] = A[i, j] if tall else A[j, i]
+    _householder(W, V)
+    big, small = 0.0, np.inf
+    for k in range(cols):
+        d = abs(W[k, k])
+        big, small = max(big, d), min(small, d)
+    if small <= tol * big:
+        return False
+    yy = y[:rows]
+    if tall:  # R x = (Qᵀ b)[:m]
         for i in range(rows):
-            for j in range(cols):
-                W[i, j] = A[s, i, j] if tall else A[s, j, i]
-        _householder(W, V)
-        big, small = 0.0, np.inf
-        for k in range(cols):
-            d = abs(W[k, k])
-            big, small = max(big, d), min(small, d)
-        if small <= tol * big:
-            bad[s] = True
-            continue
-        if tall:  # R x = (Qᵀ b)[:m]
-            for i in range(rows):
-                y[i] = b[s, i]
-            _apply_transpose(V, y)
-            for i in range(cols - 1, -1, -1):
-                acc = y[i]
-                for j in range(i + 1, cols):
-                    acc -= W[i, j] * x[s, j]
-                x[s, i] = acc / W[i, i]
-        else:  # Rᵀ z = b, then x = Q [z; 0]
-            for i in range(cols):
-                acc = b[s, i]
-                for j in range(i):
-                    acc -= W[j, i] * y[j]
-                y[i] = acc / W[i, i]
-            for i in range(cols, rows):
-                y[i] = 0.0
-            _apply(V, y)
-            for i in range(rows):
-                x[s, i] = y[i]
+            yy[i] = b[i]
+        _apply_transpose(V, yy)
+        for i in range(cols - 1, -1, -1):
+            acc = yy[i]
+            for j in range(i + 1, cols):
+                acc -= W[i, j] * x[j]
+            x[i] = acc / W[i, i]
+    else:  # Rᵀ z = b, then x = Q [z; 0]
+        for i in range(cols):
+            acc = b[i]
+            for j in range(i):
+                acc -= W[j, i] * yy[j]
+            yy[i] = acc / W[i, i]
+        for i in range(cols, rows):
+            yy[i] = 0.0
+        _apply(V, yy)
+        for i in range(rows):
+            x[i] = yy[i]
+    return True
 
 
 @njit(cache=True, inline="always")

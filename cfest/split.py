@@ -19,7 +19,7 @@ component there. Observability is judged on the visible directions only.
 Speed: the problems are tiny (n <= 6 rows for eq. 25) and solved for
 thousands of samples at once. Generic batched SVD pseudo-inverses cost 3-9 us
 a sample; instead the solver picks, per contact pattern, a full-rank form
-solved by one batched QR (`cfest.small_solve`): ``G`` itself when it has full row rank, or
+solved sample by sample by a compiled QR (`cfest.split_kernel`): ``G`` itself when it has full row rank, or
 ``G`` stacked on a basis of its null space that is known in closed form (a
 contact's invisible directions; the squeeze between two point contacts on a
 6-DoF base). Ill-conditioned samples, and patterns the closed forms do not
@@ -37,7 +37,7 @@ from typing import Any
 import numpy as np
 from scipy.optimize import nnls
 
-from cfest.small_solve import full_rank_solve
+from cfest.split_kernel import pattern_forces
 
 SPLITS = ("min_norm", "qp")
 DEFAULT_FRICTION = 0.8  # friction coefficient of the ``qp`` split
@@ -117,24 +117,31 @@ def least_squares_forces(
         f (B, 3k) world-frame forces [N], and observable (B,) bool: ``G`` has
         full column rank on the visible directions.
     """
+    f, obs, _ = _least_squares(G, b, points)
+    return f, obs
+
+
+def _least_squares(
+    G: np.ndarray, b: np.ndarray, points: np.ndarray | None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """`least_squares_forces`, and the residual ``|G f - b|`` (B,)."""
     form, Z, observable = _plan(G[0], None if points is None else points[0])
     if form == "svd":
-        return _pinv_solve(G, b), _observable_svd(G)
-    if form == "row":
-        f, bad = full_rank_solve(G, b)
-    else:  # min |G f - b|^2 + |N^T f|^2, N a basis of null(G): the min-norm solution
-        null = np.broadcast_to(Z.T, (len(G), *Z.T.shape))
-        if form == "squeeze":
-            null = np.concatenate([null, np.swapaxes(_squeeze(points), 1, 2)], axis=1)
-        rhs = np.concatenate([b, np.zeros((len(G), null.shape[1]))], axis=1)
-        f, bad = full_rank_solve(np.concatenate([G, null], axis=1), rhs)
-    if Z.shape[1]:  # the invisible directions were taken from the first sample
-        bad |= np.linalg.norm(G @ Z, axis=(1, 2)) > RANK_TOL * np.linalg.norm(G, axis=(1, 2))
+        f = _pinv_solve(G, b)
+        return f, _observable_svd(G), _residual(G, f, b)
+    f, residual, bad = pattern_forces(
+        G, b, Z.T, form != "row", points if form == "squeeze" else None, RANK_TOL
+    )
     obs = np.full(len(G), observable)
     if np.any(bad):
         f[bad] = _pinv_solve(G[bad], b[bad])
         obs[bad] = _observable_svd(G[bad])
-    return f, obs
+        residual[bad] = _residual(G[bad], f[bad], b[bad])
+    return f, obs, residual
+
+
+def _residual(G: np.ndarray, f: np.ndarray, b: np.ndarray) -> np.ndarray:
+    return np.linalg.norm(np.einsum("bij,bj->bi", G, f) - b, axis=1)
 
 
 def _observable_svd(G: np.ndarray) -> np.ndarray:
@@ -261,10 +268,9 @@ def solve_contacts(
     points, origin = kin.point_world, kin.base_origin_world
     for stance, idx, G in problems:
         k, st = len(stance), list(stance)
-        f, obs = least_squares_forces(G, b[idx], points[idx][:, st])
+        f, obs, residual[idx] = _least_squares(G, b[idx], points[idx][:, st])
         force[np.ix_(idx, st)] = f.reshape(-1, k, 3)
         observable[np.ix_(idx, st)] = obs[:, None]
-        residual[idx] = np.linalg.norm(np.einsum("bij,bj->bi", G, f) - b[idx], axis=1)
         if split == "qp" and not np.all(obs):
             f = f.copy()
             f[~obs] = friction_cone_split(G[~obs], b[idx][~obs], friction)

@@ -22,7 +22,7 @@ from collections.abc import Sequence
 import numpy as np
 from numba import njit
 
-from cfest.small_solve import COND_TOL, _apply, _apply_transpose, _householder
+from cfest.small_solve import COND_TOL, solve_one
 
 
 class BlockTable:
@@ -95,8 +95,6 @@ def _kernel(
     size = max(3 * n_contacts, nv)
     Ab = np.empty((3 * n_contacts, nv))  # the block's J_θC
     rhs = np.empty(3 * n_contacts)
-    W = np.empty((size, size))
-    V = np.empty((size, size))
     y = np.empty(size)
     x = np.empty(size)
     p, drift, vc = np.empty(3), np.empty(3), np.empty(3)
@@ -139,7 +137,9 @@ def _kernel(
                     else:
                         jx, jy, jz = 0.0, 0.0, 0.0
                     Ab[3 * i, jj], Ab[3 * i + 1, jj], Ab[3 * i + 2, jj] = jx, jy, jz
-            if not _min_norm_solve(Ab, rows, nj, rhs, tol, W, V, y, x):
+            W = np.empty((max(rows, nj), min(rows, nj)))  # QR scratch, exactly sized
+            V = np.empty((min(rows, nj), max(rows, nj)))
+            if not solve_one(Ab, rows, nj, rhs, tol, W, V, y, x):
                 bad[s] = True
                 continue
             for jj in range(nj):
@@ -155,44 +155,3 @@ def _point_column(J, s, col, p):
         J[s, 1, col] - (p[2] * ax - p[0] * az),
         J[s, 2, col] - (p[0] * ay - p[1] * ax),
     )
-
-
-@njit(cache=True)
-def _min_norm_solve(A, p, m, b, tol, Wbuf, Vbuf, y, x):
-    """``x[:m] = A[:p, :m]⁺ b[:p]`` by Householder QR, as `cfest.small_solve`; False (x
-    unspecified) where R is too close to singular."""
-    tall = p >= m
-    rows, cols = (p, m) if tall else (m, p)
-    W, V = Wbuf[:rows, :cols], Vbuf[:cols, :rows]
-    for i in range(rows):
-        for j in range(cols):
-            W[i, j] = A[i, j] if tall else A[j, i]
-    _householder(W, V)
-    big, small = 0.0, np.inf
-    for k in range(cols):
-        d = abs(W[k, k])
-        big, small = max(big, d), min(small, d)
-    if small <= tol * big:
-        return False
-    yy = y[:rows]
-    if tall:  # R x = (Qᵀ b)[:m]
-        for i in range(rows):
-            yy[i] = b[i]
-        _apply_transpose(V, yy)
-        for i in range(cols - 1, -1, -1):
-            acc = yy[i]
-            for j in range(i + 1, cols):
-                acc -= W[i, j] * x[j]
-            x[i] = acc / W[i, i]
-    else:  # Rᵀ z = b, then x = Q [z; 0]
-        for i in range(cols):
-            acc = b[i]
-            for j in range(i):
-                acc -= W[j, i] * yy[j]
-            yy[i] = acc / W[i, i]
-        for i in range(cols, rows):
-            yy[i] = 0.0
-        _apply(V, yy)
-        for i in range(rows):
-            x[i] = yy[i]
-    return True

@@ -318,6 +318,46 @@ def test_least_squares_fallback_on_degenerate_samples() -> None:
         np.testing.assert_allclose(f[k], np.linalg.pinv(G[k]) @ b[k], atol=1e-9)
 
 
+def _skew(x: np.ndarray) -> np.ndarray:
+    return np.array([[0.0, -x[2], x[1]], [x[2], 0.0, -x[0]], [-x[1], x[0], 0.0]])
+
+
+@pytest.mark.parametrize("form", ["column", "row", "planar_row", "squeeze"])
+def test_least_squares_forms_equal_pinv(form: str) -> None:
+    """Each full-rank form the solver picks gives pinv(G) b and the observability of its
+    pattern; a sample whose invisible direction differs from the first one's falls back."""
+    rng = np.random.default_rng(len(form))
+    B, points = 30, None
+    if form == "column":  # one contact on a 6-DoF base: observable
+        G, want_obs = rng.standard_normal((B, 6, 3)), True
+    elif form == "row":  # three contacts: G of full row rank
+        G, want_obs = rng.standard_normal((B, 6, 9)), False
+    elif form == "planar_row":  # two contacts on a planar base: y unseen
+        G, want_obs = rng.standard_normal((B, 3, 6)), False
+        G[:, :, [1, 4]] = 0.0
+        G[B // 2, 0, 1] = 1.0  # one sample sees a y force after all: it falls back
+    else:  # two point contacts on a 6-DoF base: the squeeze between them is unseen
+        points = rng.standard_normal((B, 2, 3))
+        G = np.array(
+            [np.block([[np.eye(3), np.eye(3)], [_skew(p[0]), _skew(p[1])]]) for p in points]
+        )
+        want_obs = False
+    b = rng.standard_normal((B, G.shape[1]))
+    f, obs = least_squares_forces(G, b, points)
+    for k in range(B):
+        np.testing.assert_allclose(f[k], np.linalg.pinv(G[k], rcond=1e-9) @ b[k], atol=1e-9)
+    expected = np.full(B, want_obs)
+    if form == "planar_row":
+        expected[B // 2] = False  # judged by its own singular values: 5 visible, rank 3
+        from cfest.split import RANK_TOL, invisible_directions
+        from cfest.split_kernel import pattern_forces
+
+        Z, _ = invisible_directions(G[0])
+        bad = pattern_forces(G, b, Z.T, False, None, RANK_TOL)[2]
+        assert np.flatnonzero(bad).tolist() == [B // 2]  # the compiled check caught it
+    np.testing.assert_array_equal(obs, expected)
+
+
 def test_pyramid_edges_inside_cone() -> None:
     """Pyramid edges are unit vectors on the cone surface."""
     edges = pyramid_edges(0.5, 8)
