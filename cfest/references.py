@@ -45,7 +45,6 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from scipy.signal import savgol_filter
 
 from cfest.errors import DataError
 from cfest.joint_motion import smoothed_acceleration, touchdown_cuts
@@ -105,6 +104,8 @@ def smoothed_derivative(
     segment too short for the window uses the longest odd window it holds,
     and one of fewer than ``order + 2`` samples gets zeros.
     """
+    from scipy.signal import savgol_filter  # here: only logs without accelerations pay its import
+
     out = np.zeros_like(x, dtype=float)
     for start, stop in segments:
         n = stop - start

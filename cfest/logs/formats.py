@@ -22,15 +22,15 @@ from collections.abc import Iterable, Sequence
 from pathlib import Path
 
 from cfest.errors import LogFormatError, OutputError
-from cfest.logs.csv_log import read_csv_log, write_csv_log
 from cfest.logs.mcap_direct import read_mcap
 from cfest.logs.mcap_log import scan_mcap, write_mcap
 from cfest.logs.messages import decode_stream
 from cfest.logs.records import RawLog, TopicRequest
-from cfest.logs.rosbag1_log import scan_ros1, write_ros1
-from cfest.logs.rosbag2_log import scan_ros2, write_ros2
 from cfest.logs.scan import Scan
 from cfest.signals import Stream
+
+# The CSV and bag modules (pyarrow's CSV reader, rosbags' readers) are imported
+# where a log of their kind is met, so that reading MCAP does not pay for them.
 
 SUPPORTED = (
     ".mcap (MCAP), .bag (ROS 1), a ROS 2 bag directory (metadata.yaml; sqlite3 or mcap storage), "
@@ -81,10 +81,15 @@ def scan_log(
     """One pass over a binary log (MCAP or bag) without decoding; see `read_log`."""
     kind, target = log_kind(Path(path))
     requested = topics if isinstance(topics, TopicRequest) or topics is None else list(topics)
-    scanners = {"mcap": scan_mcap, "ros1": scan_ros1, "ros2": scan_ros2}
-    if kind not in scanners:
+    if kind == "mcap":
+        scanner = scan_mcap
+    elif kind == "ros1":
+        from cfest.logs.rosbag1_log import scan_ros1 as scanner
+    elif kind == "ros2":
+        from cfest.logs.rosbag2_log import scan_ros2 as scanner
+    else:
         raise LogFormatError(f"{path}: a {kind} log has no raw messages to scan")
-    return scanners[kind](target, requested, salvage=salvage, times_only=times_only)
+    return scanner(target, requested, salvage=salvage, times_only=times_only)
 
 
 def read_log(
@@ -112,6 +117,8 @@ def read_log(
     kind, target = log_kind(Path(path))
     requested = None if topics is None else TopicRequest(list(topics), list(optional))
     if kind == "csv":
+        from cfest.logs.csv_log import read_csv_log
+
         return read_csv_log(target, requested)
     if kind == "mcap":
         scan, streams = read_mcap(target, requested, salvage=salvage)
@@ -148,12 +155,18 @@ def write_log(
         raise OutputError(f"streams share topics {dupes}; one stream per topic")
     suffix = target.suffix.lower()
     if text.endswith(("/", "\\")) or not suffix:
+        from cfest.logs.rosbag2_log import write_ros2
+
         write_ros2(target, streams, storage=storage, overwrite=overwrite)
     elif suffix == ".mcap":
         write_mcap(target, streams, overwrite=overwrite)
     elif suffix == ".bag":
+        from cfest.logs.rosbag1_log import write_ros1
+
         write_ros1(target, streams, overwrite=overwrite)
     elif suffix == ".csv":
+        from cfest.logs.csv_log import write_csv_log
+
         write_csv_log(target, streams, overwrite=overwrite)
     else:
         raise OutputError(
