@@ -229,8 +229,9 @@ def run_fast(log: BenchLog, folder: Path, record: bool) -> tuple[StageClock, Est
     return clock, result
 
 
-def cli_seconds(log: BenchLog, folder: Path) -> float:
-    """Wall time of the real ``cfest estimate ... -o x.parquet`` command (imports included).
+def cli_seconds(log: BenchLog, folder: Path, runs: int) -> list[float]:
+    """Wall times of `runs` runs of the real ``cfest estimate ... -o x.parquet`` command
+    (Python start and imports included).
 
     cfest's modules are byte-compiled first, as ``pip install`` does for a regular
     install: an editable install under ``PYTHONDONTWRITEBYTECODE`` (set on some
@@ -241,12 +242,15 @@ def cli_seconds(log: BenchLog, folder: Path) -> float:
     cfest = Path(sys.executable).with_name("cfest")
     command = [str(cfest), "estimate", str(log.path), "--robot", str(BIPED_ROBOT)]
     command += ["-o", str(folder / "cli.parquet"), "--force"]
-    start = time.perf_counter()
-    subprocess.run(command, check=True, capture_output=True)
-    return time.perf_counter() - start
+    times = []
+    for _ in range(runs):
+        start = time.perf_counter()
+        subprocess.run(command, check=True, capture_output=True)
+        times.append(time.perf_counter() - start)
+    return times
 
 
-def bench(log: BenchLog, slice_s: float, folder: Path, record: bool, cli: bool) -> dict[str, Any]:
+def bench(log: BenchLog, slice_s: float, folder: Path, record: bool, cli: int) -> dict[str, Any]:
     required, optional = needed_topics(log.robot, ESTIMATE)
     with log.path.open("rb") as f:
         present = {c.topic for c in make_reader(f).get_summary().channels.values()}
@@ -267,6 +271,8 @@ def bench(log: BenchLog, slice_s: float, folder: Path, record: bool, cli: bool) 
         + s["write"]
     )
     peak = max(v for k, v in clock.peak.items() if k not in ("workers", "record"))
+    cli_runs = cli_seconds(log, folder, cli) if cli else []
+    cli_s = float(np.median(cli_runs)) if cli_runs else None
     figures = {
         "log": log.name,
         "path": str(log.path),
@@ -276,7 +282,8 @@ def bench(log: BenchLog, slice_s: float, folder: Path, record: bool, cli: bool) 
         "stage_s": s,
         "stage_peak_mb": {k: v / 1e6 for k, v in clock.peak.items()},
         "end_to_end_s": end_to_end,
-        "cli_s": cli_seconds(log, folder) if cli else None,
+        "cli_s": cli_s,
+        "cli_runs_s": cli_runs,
         "io_floor_s": floor,
         "naive_s": t_naive,
         "naive_parts_s": {
@@ -294,6 +301,7 @@ def bench(log: BenchLog, slice_s: float, folder: Path, record: bool, cli: bool) 
         "speedup_vs_naive": t_naive / end_to_end,
         "real_time_factor": log.duration_s / end_to_end,
         "peak_over_decoded": peak / max(decoded, 1),
+        "cli_real_time_factor": log.duration_s / cli_s if cli_s else None,
     }
     return figures
 
@@ -304,8 +312,16 @@ def render(rows: list[dict[str, Any]]) -> str:
     lines = ["wall time [s]", head]
     for r in rows:
         cells = "".join(f"{r['stage_s'].get(s, 0.0):10.2f}" for s in STAGES)
-        cli = f"{r['cli_s']:8.1f}" if r["cli_s"] is not None else f"{'-':>8}"
+        cli = f"{r['cli_s']:8.2f}" if r["cli_s"] is not None else f"{'-':>8}"
         lines.append(f"{r['log']:<10}{cells}{r['end_to_end_s']:9.2f}{cli}")
+    for r in rows:
+        if r["cli_runs_s"]:
+            runs = ", ".join(f"{t:.2f}" for t in r["cli_runs_s"])
+            factor = r["ratios"]["cli_real_time_factor"]
+            lines.append(
+                f"{r['log']}: cfest estimate, {len(r['cli_runs_s'])} runs [s]: {runs}; "
+                f"median {r['cli_s']:.2f} s = {factor:.0f}x real time"
+            )
     lines += [
         "peak resident memory above the start [MB]; wrk: a forked estimate worker",
         f"{'log':<10}" + "".join(f"{s:>10}" for s in STAGES) + f"{'wrk':>9}",
@@ -336,6 +352,7 @@ def main() -> None:
     parser.add_argument("--json", type=Path, help="also write the figures here")
     parser.add_argument("--no-record", action="store_true", help="skip the recording stage")
     parser.add_argument("--no-cli", action="store_true", help="skip timing the real command")
+    parser.add_argument("--cli-runs", type=int, default=5, help="runs of the real command (median)")
     parser.add_argument("--only", choices=("biped", "quadruped"), help="one log only")
     parser.add_argument("--reuse", action="store_true", help=REUSE_HELP)
     args = parser.parse_args()
@@ -347,7 +364,7 @@ def main() -> None:
         for name, make in makers.items():
             if args.only in (None, name):
                 log = make(duration, args.reuse)
-                cli = name == "biped" and not args.no_cli
+                cli = 0 if name != "biped" or args.no_cli else 1 if args.short else args.cli_runs
                 rows.append(bench(log, slice_s, Path(tmp), not args.no_record, cli))
     print(f"{os.cpu_count()} CPUs, naive pipeline timed on {slice_s:g} s and scaled linearly")
     print(render(rows))

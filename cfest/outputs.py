@@ -17,14 +17,16 @@ from __future__ import annotations
 import json
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import pandas as pd
 
 from cfest.errors import OutputError, UsageError
 from cfest.forces import ForceEstimate
 from cfest.logs.atomic import atomic_output
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 ROW_GROUP = 65_536  # Parquet rows per group: bounds the writer's copies
 TABLE_FORMATS = {".parquet": "parquet", ".pq": "parquet", ".csv": "csv"}
@@ -46,6 +48,8 @@ def table_format(path: Path) -> str:
 
 def forces_table(forces: ForceEstimate) -> pd.DataFrame:
     """The estimate as one row per sample (see the module docstring for columns)."""
+    import pandas as pd  # here: Parquet is written without it, and it takes 0.3 s to import
+
     return pd.DataFrame(forces_columns(forces))
 
 
@@ -119,14 +123,29 @@ def _write_parquet(path: Path, forces: ForceEstimate, meta: str) -> None:
     import pyarrow.parquet as pq
 
     columns = forces_columns(forces)
-    first = pa.table({k: v[:1] for k, v in columns.items()})
-    schema = first.schema.with_metadata({b"cfest": meta.encode()})
+    fields = [(k, pa.from_numpy_dtype(v.dtype)) for k, v in columns.items()]
+    schema = pa.schema(fields, metadata={b"cfest": meta.encode()})
     # Dictionaries do not pay on float columns: without them the file is smaller and
     # written twice as fast.
     with pq.ParquetWriter(path, schema, compression="zstd", use_dictionary=False) as writer:
         for start in range(0, len(forces), ROW_GROUP):
             rows = slice(start, start + ROW_GROUP)
-            writer.write_table(pa.table({k: v[rows] for k, v in columns.items()}, schema=schema))
+            arrays = [
+                _arrow_array(v[rows], t) for (_, t), v in zip(fields, columns.values(), strict=True)
+            ]
+            writer.write_table(pa.Table.from_arrays(arrays, schema=schema))
+
+
+def _arrow_array(values: np.ndarray, kind: Any) -> Any:
+    """A column as an Arrow array of type `kind`, made from its bytes: ``pa.array`` would
+    import pandas (0.3 s) to check whether the column is one."""
+    import pyarrow as pa
+
+    if values.dtype == np.bool_:  # Arrow packs booleans, least significant bit first
+        data = np.packbits(values, bitorder="little")
+    else:
+        data = np.ascontiguousarray(values)
+    return pa.Array.from_buffers(kind, len(values), [None, pa.py_buffer(data)])
 
 
 def read_table_metadata(path: Path) -> dict[str, Any]:

@@ -43,6 +43,26 @@ def test_parquet_table_holds_the_estimate_and_its_metadata(result, tmp_path: Pat
     assert abs(meta["body_weight_n"] - result.robot.weight) < 1e-9
 
 
+@pytest.mark.parametrize("row_group", [65_536, 333])
+def test_parquet_columns_equal_the_arrays(
+    result, tmp_path: Path, monkeypatch, row_group: int
+) -> None:
+    """Every column reads back equal to its array (NaN where unobservable, booleans packed),
+    in row groups whose length is not a multiple of 8 too."""
+    import cfest.outputs as outputs
+
+    monkeypatch.setattr(outputs, "ROW_GROUP", row_group)
+    path = tmp_path / "est.parquet"
+    write_table(path, result)
+    table = pd.read_parquet(path)
+    columns = outputs.forces_columns(result.forces)
+    assert list(table.columns) == list(columns)
+    for name, values in columns.items():
+        assert table[name].dtype == values.dtype, name
+        np.testing.assert_array_equal(table[name].to_numpy(), values, err_msg=name)
+    assert table["left_foot_fx"].isna().any() and table["left_foot_contact"].any()
+
+
 def test_csv_table_and_sidecar(result, tmp_path: Path) -> None:
     """The CSV has the same columns as Parquet; the metadata goes to <name>.meta.json."""
     path = tmp_path / "est.csv"

@@ -63,7 +63,6 @@ def typestore_from_definitions(
         LogFormatError: A definition does not parse or contradicts another one.
     """
     store = get_typestore(Stores.EMPTY)
-    builtin = builtin_typestore(ros1)
     for msgtype, fmt, text in definitions:
         if msgtype in store.fielddefs:
             continue
@@ -73,7 +72,7 @@ def typestore_from_definitions(
                     types = get_types_from_idl(text)
                 else:
                     types = get_types_from_msg(text, msgtype)
-            elif msgtype in builtin.fielddefs:
+            elif msgtype in (builtin := builtin_typestore(ros1)).fielddefs:  # loaded only here
                 types = _closure(builtin, msgtype)
             else:
                 continue
