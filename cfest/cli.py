@@ -310,6 +310,23 @@ def main(argv: list[str] | None = None) -> int:
     return code
 
 
+def entry() -> None:
+    """The ``cfest`` command: `main`, then exit without the interpreter's teardown.
+
+    Every output is written and closed when `main` returns (tables and MCAP by
+    atomic rename, recordings flushed and disconnected). Tearing down numba's
+    LLVM, scipy and pinocchio and freeing the estimate's arrays would take about
+    0.5 s more after a long log, for nothing.
+    """
+    code = main()
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):  # a closed pipe: nothing left to say
+            pass
+    os._exit(code)
+
+
 def _run(argv: list[str] | None) -> int:
     try:  # typer >= 0.25 vendors click
         from typer._click.exceptions import ClickException
@@ -349,4 +366,4 @@ def _error(message: str) -> None:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    entry()

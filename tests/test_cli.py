@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import re
+import subprocess
+import sys
 from pathlib import Path
 
 import pandas as pd
@@ -33,6 +35,27 @@ def test_estimate_writes_table_mcap_and_recording(
     assert len(pd.read_parquet(out)) > 2900
     assert (tmp_path / "est.mcap").stat().st_size > 10_000
     assert (tmp_path / "est.rrd").stat().st_size > 10_000
+
+
+def test_console_script_writes_complete_outputs(biped_jog_log: Path, tmp_path: Path) -> None:
+    """The installed ``cfest`` script (which exits without the interpreter's teardown) leaves
+    every output whole: the table, the MCAP and the recording read back in full."""
+    from mcap.reader import make_reader
+    from test_recording import read_entities
+
+    script = Path(sys.executable).with_name("cfest")
+    out, mcap, rrd = tmp_path / "est.parquet", tmp_path / "est.mcap", tmp_path / "est.rrd"
+    argv = ["estimate", biped_jog_log, "--robot", BIPED, "-o", out, "--mcap", mcap, "--rrd", rrd]
+    done = subprocess.run([str(script), *map(str, argv)], capture_output=True, text=True)
+    assert done.returncode == 0 and done.stderr == "", done.stderr
+    assert "wrote" in done.stdout and "est.rrd" in done.stdout
+    table = pd.read_parquet(out)
+    with mcap.open("rb") as f:
+        counts = make_reader(f).get_summary().statistics.channel_message_counts
+    assert sum(counts.values()) >= 3 * len(table)  # a wrench per contact and the total, per sample
+    entities = read_entities(rrd)
+    series = [e for e in entities if e.startswith("/plots")]
+    assert len(series) > 10 and all(entities[e] for e in series)
 
 
 def test_inspect_lists_topics_and_mapping(capsys, biped_jog_log: Path) -> None:
