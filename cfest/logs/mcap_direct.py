@@ -153,11 +153,11 @@ def _first_messages(
     return firsts
 
 
-def _records(blob: bytes, chunk: Any) -> np.ndarray | None:
+def _records(blob: bytes | memoryview, chunk: Any, reuse: bool = False) -> np.ndarray | None:
     """`chunk_records`, or None where it raises (the record-by-record read then reports
     the damage, as before)."""
     try:
-        return chunk_records(blob, chunk)
+        return chunk_records(blob, chunk, reuse)
     except Exception:  # zstd and lz4 raise their own kinds on corrupt data
         return None
 
@@ -225,10 +225,13 @@ class _ChunkReader:
 
         rows = np.zeros(len(self.topics), dtype=np.int64)
         ok = True
+        # A chunk is read into the buffer of the chunk CHUNKS_AHEAD + 1 before it, whose
+        # decode has been collected by then: no allocation per chunk.
+        buffers = [bytearray() for _ in range(CHUNKS_AHEAD + 1)]
         with ThreadPoolExecutor(worker_count()) as pool:
             pending: list[Any] = []
-            for chunk in chunks:
-                blob = read_chunk(f, chunk)
+            for k, chunk in enumerate(chunks):
+                blob = read_chunk(f, chunk, into=buffers[k % len(buffers)])
                 records = self._records(blob, chunk, rows)
                 if records is None:
                     ok = False
@@ -270,9 +273,9 @@ class _ChunkReader:
         return np.array(flat, dtype=np.int64).reshape(-1, 3), start, base
 
     def _decode(
-        self, blob: bytes, chunk: Any, records: np.ndarray, start: np.ndarray, base: np.ndarray
+        self, blob: memoryview, chunk: Any, records: np.ndarray, start: np.ndarray, base: np.ndarray
     ) -> np.ndarray | None:
-        buf = _records(blob, chunk)
+        buf = _records(blob, chunk, reuse=True)  # in this thread's scratch buffer
         if buf is None:
             return None
         absent = np.zeros(len(self.flags), dtype=np.int64)

@@ -128,10 +128,22 @@ def worker_count() -> int:
     return min(cores or 1, 4)
 
 
-def read_chunk(stream: Any, chunk: Any) -> bytes:
-    """A chunk record and the message index records after it, in one read."""
+def read_chunk(stream: Any, chunk: Any, into: bytearray | None = None) -> bytes | memoryview:
+    """A chunk record and the message index records after it, in one read.
+
+    With `into` (grown as needed), the bytes are read into it and a view of them
+    is returned: a buffer used again for every chunk costs no allocation and no
+    page faults, about half the time of a read of a megabyte.
+    """
     stream.seek(chunk.chunk_start_offset)
-    return stream.read(chunk.chunk_length + chunk.message_index_length)
+    size = chunk.chunk_length + chunk.message_index_length
+    if into is None:
+        return stream.read(size)
+    if len(into) < size:
+        into.extend(bytes(size - len(into)))
+    view = memoryview(into)[:size]
+    got = stream.readinto(view)
+    return view if got == size else view[:got]
 
 
 def _join(
@@ -143,9 +155,23 @@ def _join(
     return bytearray().join([p[0] for p in parts]), sizes, times
 
 
-def _decompress(compression: str, data: bytes | memoryview, size: int) -> bytes | None:
+def _decompress(
+    compression: str, data: bytes | memoryview, size: int, reuse: bool = False
+) -> bytes | memoryview | None:
+    """The decompressed bytes; with `reuse`, a zstd chunk goes into this thread's scratch
+    buffer (valid until the thread's next call) instead of new memory."""
     if compression == "":
         return bytes(data)
+    if compression == "zstd" and reuse:
+        out = _scratch(size)
+        reader = _zstd().stream_reader(data)
+        got = 0
+        while got < size:
+            n = reader.readinto(out[got:])
+            if n == 0:
+                break
+            got += n
+        return out[:got] if reader.read(1) == b"" else None  # nothing may follow
     if compression == "zstd":
         return _zstd().decompress(data, max_output_size=size)
     if compression == "lz4":
@@ -168,6 +194,14 @@ def _zstd() -> Any:
     return decompressor
 
 
+def _scratch(size: int) -> memoryview:
+    """This thread's reusable buffer, of at least `size` bytes, as a view of `size` bytes."""
+    buf = getattr(_local, "scratch", None)
+    if buf is None or len(buf) < size:
+        buf = _local.scratch = bytearray(size)
+    return memoryview(buf)[:size]
+
+
 def _windows(buf: np.ndarray, width: int) -> np.ndarray:
     """(len - width + 1, width) read-only view: row i is ``buf[i : i + width]``."""
     return np.ndarray((len(buf) - width + 1, width), np.uint8, buf, 0, (1, 1))
@@ -178,12 +212,16 @@ def _u64(buf: np.ndarray, at: np.ndarray) -> np.ndarray:
     return _windows(buf, 8)[at].view("<u8")[:, 0].astype(np.int64)
 
 
-def chunk_records(blob: bytes, chunk: Any) -> np.ndarray | None:
-    """The decompressed, CRC-checked records of a chunk record, or None."""
+def chunk_records(blob: bytes | memoryview, chunk: Any, reuse: bool = False) -> np.ndarray | None:
+    """The decompressed, CRC-checked records of a chunk record, or None.
+
+    With `reuse`, the records may be in this thread's scratch buffer: valid until
+    its next `chunk_records` call.
+    """
     at = 1 + 8 + 8 + 8 + 8  # opcode, length, start and end time, uncompressed size
     crc = int.from_bytes(blob[at : at + 4], "little")
     name_length = int.from_bytes(blob[at + 4 : at + 8], "little")
-    compression = blob[at + 8 : at + 8 + name_length].decode(errors="replace")
+    compression = bytes(blob[at + 8 : at + 8 + name_length]).decode(errors="replace")
     start = at + 8 + name_length + 8
     length = int.from_bytes(blob[start - 8 : start], "little")
     if blob[:1] != bytes([_MCAP_CHUNK]) or compression != chunk.compression:
@@ -191,7 +229,7 @@ def chunk_records(blob: bytes, chunk: Any) -> np.ndarray | None:
     if start + length > len(blob):
         return None
     records = _decompress(
-        compression, memoryview(blob)[start : start + length], chunk.uncompressed_size
+        compression, memoryview(blob)[start : start + length], chunk.uncompressed_size, reuse
     )
     if records is None or len(records) != chunk.uncompressed_size:
         return None
