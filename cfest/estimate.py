@@ -29,6 +29,7 @@ from typing import Any
 import numpy as np
 import pinocchio as pin
 
+from cfest.base_dynamics import base_rows, body_table
 from cfest.contact_kinematics import ContactKinematics, contact_kinematics
 from cfest.contact_state import contact_patterns, touchdown_windows
 from cfest.errors import DataError, UsageError
@@ -257,6 +258,7 @@ def _solve_into(
     """Eq. (25) on the samples `rows`, `CHUNK` at a time, written into `out`."""
     robot, state, n = job.robot, job.state, job.robot.n_base
     data, pool = robot.data(), pin.ModelPool(robot.model, 1) if hasattr(pin, "ModelPool") else None
+    bodies = body_table(robot.model)
     for start in range(rows.start, rows.stop, CHUNK):
         sl = slice(start, min(start + CHUNK, rows.stop))
         stance = job.contact[sl].any(axis=1)
@@ -269,11 +271,14 @@ def _solve_into(
             idx = np.arange(sl.start, sl.stop)[picked]
             q, v, a_base = state.q[idx], state.v[idx], state.a[idx, :n]
             contact = job.contact[idx]
-            kin = contact_kinematics(robot, q, v, data)
+            kin = contact_kinematics(robot, q, v, data, dynamics=bodies)
             a_star, problems = constraint_consistent_acceleration(
                 robot, kin, a_base, job.swing[idx], contact
             )
-            tau_b = rnea_batch(robot, q, v, a_star, pool)[:, :n]  # Zhang et al., eq. (25)
+            if kin.bodies is not None:  # Zhang et al., eq. (25), from the same tree walk
+                tau_b = base_rows(bodies, kin.joint_jacobian_world, *kin.bodies, a_star, n)
+            else:
+                tau_b = rnea_batch(robot, q, v, a_star, pool)[:, :n]
             part = solve_contacts(problems, tau_b, kin, contact.shape, job.split, job.friction)
             for f in fields(ContactSolution):
                 getattr(out, f.name)[sl][picked] = getattr(part, f.name)

@@ -160,21 +160,24 @@ def frame_motion(
     v: np.ndarray,
     frame_joint: np.ndarray,
     frame_translation: np.ndarray,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    rotations: bool = False,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]:
     """`world_kinematics` without ``dJ``: its product with ``v`` per frame instead.
 
     Returns:
         (B, 6, nv) ``J``, (B, F, 3) frame positions [m], (B, F, 6) twists of
-        the frames' bodies (as `frame_twists`) and (B, F, 6) their bias
-        accelerations ``dJ v`` over the supporting joints: the spatial
-        acceleration at the world origin when every joint acceleration is 0.
+        the frames' bodies (as `frame_twists`), (B, F, 6) their bias
+        accelerations ``dJ v`` over the supporting joints (the spatial
+        acceleration at the world origin when every joint acceleration is 0),
+        and with `rotations` (B, F, 3, 3) the frames' world orientations (else None).
     """
     b, f = len(q), len(frame_joint)
     J = np.zeros((b, 6, tree.nv))
     twist, bias = np.empty((b, f, 6)), np.empty((b, f, 6))
+    rotation = np.empty((b, f, 3, 3)) if rotations else None
     none = np.zeros((0, 6, tree.nv))
-    placed = _run(tree, q, v, frame_joint, frame_translation, J, none, twist, bias)
-    return J, placed, twist, bias
+    placed = _run(tree, q, v, frame_joint, frame_translation, J, none, twist, bias, rotation)
+    return J, placed, twist, bias, rotation
 
 
 def frame_positions_and_jacobian(
@@ -193,9 +196,12 @@ def frame_positions(
     return _run(tree, q, None, frame_joint, frame_translation, none, none, np.zeros((0, 0, 6)))
 
 
-def _run(tree, q, v, frame_joint, frame_translation, J, dJ, twist, bias=None) -> np.ndarray:
+def _run(
+    tree, q, v, frame_joint, frame_translation, J, dJ, twist, bias=None, rotation=None
+) -> np.ndarray:
     placed = np.empty((len(q), len(frame_joint), 3))
     bias = np.zeros((0, 0, 6)) if bias is None else bias
+    rotation = np.zeros((0, 0, 3, 3)) if rotation is None else rotation
     _kernel(
         tree.parent,
         tree.kind,
@@ -213,6 +219,7 @@ def _run(tree, q, v, frame_joint, frame_translation, J, dJ, twist, bias=None) ->
         placed,
         twist,
         bias,
+        rotation,
     )
     return placed
 
@@ -220,12 +227,13 @@ def _run(tree, q, v, frame_joint, frame_translation, J, dJ, twist, bias=None) ->
 @njit(cache=True, nogil=True)
 def _kernel(
     parent, kind, axis, idx_q, idx_v, PR, Pt, q, v, frame_joint, frame_t, J, dJ, placed, twist,
-    bias,
+    bias, rotation,
 ):  # fmt: skip
-    """The tree walk; `J` (B or 0, 6, nv), `dJ`, `twist` and `bias` (B, F, 6) are filled
-    when not empty."""
+    """The tree walk; `J` (B or 0, 6, nv), `dJ`, `twist` and `bias` (B, F, 6) and
+    `rotation` (B, F, 3, 3) are filled when not empty."""
     n = len(parent)
     store_J, store_dJ, twists, biases = len(J) > 0, len(dJ) > 0, len(twist) > 0, len(bias) > 0
+    rotations = len(rotation) > 0
     rates = store_dJ or biases
     moving = rates or twists
     scratch = np.zeros((6, J.shape[2]))
@@ -322,6 +330,10 @@ def _kernel(
             if biases:
                 for r in range(6):
                     bias[k, f, r] = oa[j, r]
+            if rotations:
+                for r in range(3):
+                    for c in range(3):
+                        rotation[k, f, r, c] = R[j, r, c]
 
 
 @njit(cache=True, inline="always")
