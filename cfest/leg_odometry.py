@@ -62,6 +62,8 @@ def leg_odometry(
     rotation_world_base: np.ndarray,
     omega_base: np.ndarray,
     usable: np.ndarray,
+    *,
+    reuse: tuple[np.ndarray, Odometry] | None = None,
 ) -> Odometry:
     """Base velocity from the stance legs: batched kinematics (`cfest.world_kinematics`).
 
@@ -72,12 +74,23 @@ def leg_odometry(
         rotation_world_base: (T, 3, 3) base orientation.
         omega_base: (T, 3) base angular velocity, base frame [rad/s].
         usable: (T, C) bool, contacts whose stance constraint holds.
+        reuse: (usable, odometry) of an earlier call with the same joint motion
+            and base rotation: its samples are kept where the usable contacts
+            are the same, and only the others computed (each sample's result
+            depends on that sample alone, so this equals computing them all).
     """
     t, n = len(joint_position), geometry.axes_world.shape[1]
     pinv_axes = np.linalg.pinv(geometry.axes_world)  # (n, 3)
-    velocity, height = np.zeros((t, n)), np.zeros(t)
     count = usable.sum(axis=1)
-    rows, tree = np.flatnonzero(count), kinematic_tree(robot.model)
+    tree = kinematic_tree(robot.model)
+    if reuse is not None and reuse[0].shape == usable.shape:
+        changed = np.flatnonzero(np.any(reuse[0] != usable, axis=1))
+        velocity, height = reuse[1].velocity.copy(), reuse[1].contact_height.copy()
+        velocity[changed], height[changed] = 0.0, 0.0
+        rows = changed[count[changed] > 0]
+    else:
+        velocity, height = np.zeros((t, n)), np.zeros(t)
+        rows = np.flatnonzero(count)
 
     def chunk(idx: np.ndarray) -> None:  # rows `idx` of the stance samples
         base_q = np.zeros((len(idx), robot.nq_base))
@@ -89,15 +102,19 @@ def leg_odometry(
         v0 = robot.velocity(base_v, joint_velocity[idx])
         points, feet = _ground_points(robot, tree, q, v0)  # (b, C, 3) each
         stance = usable[idx]
-        velocity[idx] -= np.einsum("bc,bci->bi", stance, feet) @ pinv_axes.T  # the points rest
-        height[idx] += np.einsum("bc,bc->b", stance, points[:, :, 2])
+        # the points rest; einsum, not a BLAS product, so a sample's sums do not depend
+        # on the batch it is in
+        velocity[idx] = -np.einsum("bi,ni->bn", np.einsum("bc,bci->bi", stance, feet), pinv_axes)
+        height[idx] = np.einsum("bc,bc->b", stance, points[:, :, 2])
 
     chunks = [rows[s : s + ODOMETRY_CHUNK] for s in range(0, len(rows), ODOMETRY_CHUNK)]
     threads = default_workers(t) if tree is not None else 1  # the tree walk releases the GIL
     with ThreadPoolExecutor(threads) as pool:
         list(pool.map(chunk, chunks))
-    nonzero = np.maximum(count, 1)
-    return Odometry(velocity / nonzero[:, None], count, height / nonzero)
+    nonzero = np.maximum(count[rows], 1)
+    velocity[rows] /= nonzero[:, None]
+    height[rows] /= nonzero
+    return Odometry(velocity, count, height)
 
 
 def _ground_points(robot, tree, q, v) -> tuple[np.ndarray, np.ndarray]:

@@ -205,7 +205,8 @@ def reconstruct_state(
             for name, width in _widths(robot).items()
         }
     segments = signals.segments if signals.segments is not None else np.array([[0, t]])
-    kept, skipped, notes = [], [], set()
+    kept, skipped, notes, odometry = [], [], set(), {}
+    earlier = (recycle.leg_odometry or {}) if recycle is not None else {}
     for start, stop in np.asarray(segments, dtype=int):
         if stop - start < MIN_SEGMENT_SAMPLES:
             skipped.append([int(start), int(stop)])
@@ -214,7 +215,11 @@ def reconstruct_state(
         same = recycle is not None and touchdown_cuts(recycle.contact[sl]) == touchdown_cuts(
             contact[sl]
         )
-        notes.update(_segment(signals, robot, geometry, contact, sl, noise, modes, out, same))
+        prior = earlier.get(sl.start) if same else None
+        found, odometry[sl.start] = _segment(
+            signals, robot, geometry, contact, sl, noise, modes, out, same, prior
+        )
+        notes.update(found)
         kept.append([int(start), int(stop)])
     if not kept:
         raise DataError(
@@ -234,6 +239,7 @@ def reconstruct_state(
         a_std=out["a_std"],
         segments=np.array(kept, dtype=int),
         metadata=metadata,
+        leg_odometry=odometry,
     )
 
 
@@ -326,11 +332,16 @@ class _Modes:
 
 
 def _segment(
-    signals, robot, geometry: BaseGeometry, contact, sl, noise, modes, out, keep_joints: bool
-) -> set[str]:
-    """Reconstruct one segment into the `out` arrays; returns notes on the base.
+    signals, robot, geometry: BaseGeometry, contact, sl, noise, modes, out, keep_joints: bool,
+    prior: tuple | None = None,
+) -> tuple[set[str], tuple]:  # fmt: skip
+    """Reconstruct one segment into the `out` arrays; returns notes on the base, and
+    what its leg odometry was made from (for a later `prior`).
 
-    With `keep_joints` the joint parts already in `out` are this segment's.
+    With `keep_joints` the joint parts already in `out` are this segment's, and
+    `prior`, the leg odometry of an earlier reconstruction with them, is kept
+    at the samples whose usable contacts are unchanged (if its attitude
+    filter saw the same still phases).
     """
     dt = float(np.median(np.diff(signals.stamp_ns[sl]))) * 1e-9
     causal = modes.causal
@@ -340,6 +351,7 @@ def _segment(
         position, velocity = _smooth_joints(signals, robot, contact, sl, noise, modes, out, dt)
     accel_imu = signals.imu_linear_acceleration[sl]
     t = len(accel_imu)
+    still = None
     if geometry.free_flyer:
         still = _still(contact[sl], velocity, accel_imu)
         ang = angular_motion(
@@ -360,7 +372,11 @@ def _segment(
         geometry, rot, accel_imu, ang.velocity_base, ang.acceleration_base
     )
     usable = contact[sl] & ~_after_touchdown(contact[sl], round(noise.touchdown_s / dt))
-    odo = leg_odometry(robot, geometry, position, velocity, rot, ang.velocity_base, usable)
+    same_attitude = prior is not None and (still is None or np.array_equal(still, prior[1]))
+    reuse = (prior[0], prior[2]) if same_attitude else None
+    odo = leg_odometry(
+        robot, geometry, position, velocity, rot, ang.velocity_base, usable, reuse=reuse
+    )
     lin = fuse_linear(
         odo,
         acc_world @ np.linalg.pinv(geometry.axes_world).T,
@@ -377,7 +393,7 @@ def _segment(
         lin = replace(lin, velocity=lin.velocity - lin.acceleration * dt / 2 + lin.jerk * dt**2 / 6)
         ang = replace(ang, velocity_base=ang.velocity_base - ang.acceleration_base * dt / 2)
     _assemble(robot, geometry, ang, lin, base_p, sl, out)
-    return set(ang.notes)
+    return set(ang.notes), (usable, still, odo)
 
 
 def _smooth_joints(signals, robot, contact, sl, noise, modes, out, dt):

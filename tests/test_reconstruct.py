@@ -341,6 +341,36 @@ def test_free_flyer_leg_odometry(solo):
     np.testing.assert_allclose(odo.velocity[0], rotation @ v[:3], atol=1e-10)
 
 
+def test_leg_odometry_reuse_equals_computing_every_sample(solo, monkeypatch):
+    """Given an earlier call's odometry, only the samples whose usable contacts changed
+    are computed, and the result is exactly that of computing them all."""
+    import cfest.leg_odometry as lo
+    from cfest.base_motion import base_geometry
+
+    rng = np.random.default_rng(12)
+    t = 3000
+    states = [_random_state(solo, rng) for _ in range(t)]
+    q = np.array([s[0] for s in states])
+    v = np.array([s[1] for s in states])
+    rotation = np.array([pin.Quaternion(x[3:7]).matrix() for x in q])
+    before = rng.random((t, 4)) < 0.5
+    after = before.copy()
+    after[rng.choice(t, 40, replace=False), 2] ^= True  # 40 samples change one foot
+    args = (solo, base_geometry(solo), q[:, 7:], v[:, 6:], rotation, v[:, 3:6])
+    first = lo.leg_odometry(*args, before)
+    fresh = lo.leg_odometry(*args, after)
+    computed = []
+    ground_points = lo._ground_points
+    monkeypatch.setattr(
+        lo, "_ground_points", lambda *a: computed.append(len(a[2])) or ground_points(*a)
+    )
+    reused = lo.leg_odometry(*args, after, reuse=(before, first))
+    assert 0 < sum(computed) <= 40
+    for name in ("velocity", "count", "contact_height"):
+        np.testing.assert_array_equal(getattr(reused, name), getattr(fresh, name), err_msg=name)
+    assert not np.array_equal(fresh.velocity, first.velocity)
+
+
 def _imu_reading(robot, q, v, a):
     """Gyro and specific force of the configured IMU, from pinocchio's kinematics."""
     data = robot.data()
