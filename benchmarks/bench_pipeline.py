@@ -306,6 +306,16 @@ def bench(log: BenchLog, slice_s: float, folder: Path, record: bool, cli: int) -
     return figures
 
 
+def machine_loop_seconds() -> float:
+    """Time of a fixed pure-Python loop (5 million multiply-adds): how fast the machine is
+    right now, to read the other figures against (shared machines vary from run to run)."""
+    start = time.perf_counter()
+    total = 0
+    for i in range(5_000_000):
+        total += i * i
+    return time.perf_counter() - start
+
+
 def render(rows: list[dict[str, Any]]) -> str:
     """The compact table of the figures."""
     head = f"{'log':<10}" + "".join(f"{s:>10}" for s in STAGES) + f"{'e2e':>9}{'cli':>8}"
@@ -356,6 +366,7 @@ def main() -> None:
     parser.add_argument("--only", choices=("biped", "quadruped"), help="one log only")
     parser.add_argument("--reuse", action="store_true", help=REUSE_HELP)
     args = parser.parse_args()
+    before = machine_loop_seconds()
     duration = 20.0 if args.short else LONG_S
     slice_s = min(args.slice, 5.0) if args.short else args.slice
     makers = {"biped": biped_log, "quadruped": quadruped_log}
@@ -366,10 +377,16 @@ def main() -> None:
                 log = make(duration, args.reuse)
                 cli = 0 if name != "biped" or args.no_cli else 1 if args.short else args.cli_runs
                 rows.append(bench(log, slice_s, Path(tmp), not args.no_record, cli))
-    print(f"{os.cpu_count()} CPUs, naive pipeline timed on {slice_s:g} s and scaled linearly")
+    loop = (before, machine_loop_seconds())
+    print(
+        f"{os.cpu_count()} CPUs, naive pipeline timed on {slice_s:g} s and scaled linearly; "
+        f"machine speed: a 5M-step Python loop took {loop[0]:.2f} s before, {loop[1]:.2f} s after"
+    )
     print(render(rows))
     if args.json:
-        args.json.write_text(json.dumps(rows, indent=2, default=float))
+        args.json.write_text(
+            json.dumps({"machine_loop_s": loop, "logs": rows}, indent=2, default=float)
+        )
 
 
 if __name__ == "__main__":
