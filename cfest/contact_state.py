@@ -27,6 +27,7 @@ from collections.abc import Iterator
 from typing import Any
 
 import numpy as np
+from numba import njit
 
 from cfest.contact_kinematics import contact_kinematics
 from cfest.errors import DataError
@@ -87,15 +88,27 @@ def remove_short_runs(
 def hysteresis(values: np.ndarray, on: float, off: float) -> np.ndarray:
     """(T, C) bool: True from a sample above `on` until the next one below `off`.
 
-    Vectorized: each sample takes the state set by the last threshold crossing.
-    NaN counts as below `off`. Starts False.
+    NaN and infinities count as below `off`. Starts False. One compiled pass
+    per column.
     """
-    x = np.where(np.isfinite(values), values, -np.inf)
-    event = np.where(x > on, 1, np.where(x < off, -1, 0))
-    t = np.arange(len(x))[:, None]
-    last = np.maximum.accumulate(np.where(event != 0, t, -1), axis=0)
-    state = np.take_along_axis(event, np.maximum(last, 0), axis=0)
-    return (last >= 0) & (state == 1)
+    x = np.ascontiguousarray(values, dtype=float).reshape(len(values), -1)
+    out = np.empty(x.shape, dtype=np.bool_)
+    _hysteresis(x, float(on), float(off), out)
+    return out.reshape(np.shape(values))
+
+
+@njit(cache=True, nogil=True)
+def _hysteresis(x, on, off, out):
+    for c in range(x.shape[1]):
+        state = False
+        for k in range(x.shape[0]):
+            v = x[k, c]
+            finite = np.isfinite(v)
+            if finite and v > on:
+                state = True
+            elif not finite or v < off:
+                state = False
+            out[k, c] = state
 
 
 def contact_from_force(

@@ -164,3 +164,24 @@ def test_detect_contact_on_a_model(tmp_path: Path) -> None:
     kin = contact_kinematics(robot, q, v)
     detected = detect_contact(robot, state, ground_height=float(kin.point_world[0, 1, 2]))
     assert detected[:, 1].all() and not detected[:, 0].any()
+
+
+def test_hysteresis_equals_the_last_crossing() -> None:
+    """Each sample takes the state of the last threshold crossing (NaN and inf count as
+    below off), on long random columns."""
+    rng = np.random.default_rng(2)
+    x = rng.normal(7.0, 4.0, size=(20_000, 3))
+    x[rng.random(x.shape) < 0.01] = np.nan
+    x[rng.random(x.shape) < 0.005] = np.inf
+    x[:50, 1] = 10.0  # exactly at `on`: not a crossing
+    finite = np.where(np.isfinite(x), x, -np.inf)
+    event = np.where(finite > 10.0, 1, np.where(finite < 4.0, -1, 0))
+    expected = np.zeros(x.shape, dtype=bool)
+    for c in range(x.shape[1]):
+        state = False
+        for k in range(len(x)):
+            state = True if event[k, c] == 1 else False if event[k, c] == -1 else state
+            expected[k, c] = state
+    got = hysteresis(x, on=10.0, off=4.0)
+    np.testing.assert_array_equal(got, expected)
+    assert 0.2 < got.mean() < 0.8 and not got[:50, 1].any()
