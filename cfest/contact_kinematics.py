@@ -76,9 +76,9 @@ class ContactKinematics:
         base_origin_world: (B, 3) base link origin [m].
         radius: (C,) ball radius of each contact [m].
         support: (C, nv) bool, the coordinates that move each contact.
-        bodies: With ``dynamics``: (centre of mass (B, M, 3), twist (B, M, 6),
-            bias acceleration (B, M, 6), orientation (B, M, 3, 3)) of the bodies
-            of a `cfest.base_dynamics.BodyTable`; else None.
+        base_terms: With ``dynamics``: the base rows of the dynamics,
+            ``tau_b = h + M_b q''`` (`cfest.base_dynamics`), as (B, n) h and
+            (B, n, nv) M_b; else None.
     """
 
     joint_jacobian_world: np.ndarray
@@ -89,7 +89,7 @@ class ContactKinematics:
     base_origin_world: np.ndarray
     radius: np.ndarray
     support: np.ndarray
-    bodies: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None
+    base_terms: tuple[np.ndarray, np.ndarray] | None = None
 
     @property
     def point_world(self) -> np.ndarray:
@@ -175,27 +175,21 @@ def contact_kinematics(
         rates: Also compute the contact bodies' twists and bias accelerations
             (needed for `ContactKinematics.contact_drift`); without them those
             fields are None.
-        dynamics: Also give the motion of these bodies (`ContactKinematics.bodies`,
-            for `cfest.base_dynamics.base_rows`), from the same pass; ignored
+        dynamics: The model's bodies: also give the base rows of the dynamics
+            (`ContactKinematics.base_terms`), from the same pass; ignored
             without `rates` or where the compiled pass does not cover the model.
     """
     free = robot.is_free_flyer
     frames = [*robot.contact_frames, *([] if free else [robot.base_frame])]
     n_contacts = len(robot.contact_frames)
-    body_motion = None
+    terms = None
     tree = kinematic_tree(robot.model)
     if tree is not None:
         joint = np.array([robot.model.frames[f].parentJoint for f in frames])
         offset = np.array([robot.model.frames[f].placement.translation for f in frames])
         if rates:
-            bodies = dynamics is not None
-            if bodies:  # a frame at each body's centre of mass
-                joint = np.concatenate([joint, dynamics.joint])
-                offset = np.concatenate([offset, dynamics.com])
-            jw, placed, twist, bias, rot = frame_motion(tree, q, v, joint, offset, bodies)
-            if bodies:
-                m = len(frames)
-                body_motion = (placed[:, m:], twist[:, m:], bias[:, m:], rot[:, m:])
+            arrays = None if dynamics is None else dynamics.arrays
+            jw, placed, twist, bias, terms = frame_motion(tree, q, v, joint, offset, arrays)
             twist, bias = twist[:, :n_contacts], bias[:, :n_contacts]
         else:
             jw, placed = frame_positions_and_jacobian(tree, q, joint, offset)
@@ -213,7 +207,7 @@ def contact_kinematics(
         origin,
         robot.contact_radius,
         support_masks(robot),
-        body_motion,
+        terms,
     )
 
 

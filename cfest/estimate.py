@@ -262,7 +262,7 @@ def _solve_into(
     """Eq. (25) on the samples `rows`, `CHUNK` at a time, written into `out`."""
     robot, state, n = job.robot, job.state, job.robot.n_base
     data, pool = robot.data(), pin.ModelPool(robot.model, 1) if hasattr(pin, "ModelPool") else None
-    bodies = body_table(robot.model)
+    bodies = body_table(robot.model, n)
     for start in range(rows.start, rows.stop, CHUNK):
         sl = slice(start, min(start + CHUNK, rows.stop))
         stance = job.contact[sl].any(axis=1)
@@ -279,8 +279,8 @@ def _solve_into(
             a_star, problems = constraint_consistent_acceleration(
                 robot, kin, a_base, job.swing[idx], contact
             )
-            if kin.bodies is not None:  # Zhang et al., eq. (25), from the same tree walk
-                tau_b = base_rows(bodies, kin.joint_jacobian_world, *kin.bodies, a_star, n)
+            if kin.base_terms is not None:  # Zhang et al., eq. (25), from the same tree walk
+                tau_b = base_rows(*kin.base_terms, a_star)
             else:
                 tau_b = rnea_batch(robot, q, v, a_star, pool)[:, :n]
             part = solve_contacts(problems, tau_b, kin, contact.shape, job.split, job.friction)

@@ -160,24 +160,32 @@ def frame_motion(
     v: np.ndarray,
     frame_joint: np.ndarray,
     frame_translation: np.ndarray,
-    rotations: bool = False,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]:
+    bodies: tuple | None = None,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, tuple | None]:
     """`world_kinematics` without ``dJ``: its product with ``v`` per frame instead.
+
+    Args:
+        bodies: `cfest.base_dynamics.BodyTable.arrays` of the model: also give
+            the base rows of the dynamics, ``h`` and ``M`` (`_base_terms`).
 
     Returns:
         (B, 6, nv) ``J``, (B, F, 3) frame positions [m], (B, F, 6) twists of
         the frames' bodies (as `frame_twists`), (B, F, 6) their bias
         accelerations ``dJ v`` over the supporting joints (the spatial
         acceleration at the world origin when every joint acceleration is 0),
-        and with `rotations` (B, F, 3, 3) the frames' world orientations (else None).
+        and with `bodies` ((B, n) h, (B, n, nv) M), else None.
     """
     b, f = len(q), len(frame_joint)
     J = np.zeros((b, 6, tree.nv))
     twist, bias = np.empty((b, f, 6)), np.empty((b, f, 6))
-    rotation = np.empty((b, f, 3, 3)) if rotations else None
     none = np.zeros((0, 6, tree.nv))
-    placed = _run(tree, q, v, frame_joint, frame_translation, J, none, twist, bias, rotation)
-    return J, placed, twist, bias, rotation
+    terms = None
+    if bodies is not None:
+        n = bodies[4].shape[1]
+        terms = (np.zeros((b, n)), np.zeros((b, n, tree.nv)))
+    dynamics = None if terms is None else (bodies, *terms)
+    placed = _run(tree, q, v, frame_joint, frame_translation, J, none, twist, bias, dynamics)
+    return J, placed, twist, bias, terms
 
 
 def frame_positions_and_jacobian(
@@ -197,11 +205,11 @@ def frame_positions(
 
 
 def _run(
-    tree, q, v, frame_joint, frame_translation, J, dJ, twist, bias=None, rotation=None
+    tree, q, v, frame_joint, frame_translation, J, dJ, twist, bias=None, dynamics=None
 ) -> np.ndarray:
     placed = np.empty((len(q), len(frame_joint), 3))
     bias = np.zeros((0, 0, 6)) if bias is None else bias
-    rotation = np.zeros((0, 0, 3, 3)) if rotation is None else rotation
+    bodies, h, M = dynamics if dynamics is not None else (_NO_BODIES, np.zeros((0, 0)), J[:0])
     _kernel(
         tree.parent,
         tree.kind,
@@ -219,7 +227,9 @@ def _run(
         placed,
         twist,
         bias,
-        rotation,
+        bodies,
+        h,
+        M,
     )
     return placed
 
@@ -227,14 +237,15 @@ def _run(
 @njit(cache=True, nogil=True)
 def _kernel(
     parent, kind, axis, idx_q, idx_v, PR, Pt, q, v, frame_joint, frame_t, J, dJ, placed, twist,
-    bias, rotation,
+    bias, bodies, h, mass_rows,
 ):  # fmt: skip
-    """The tree walk; `J` (B or 0, 6, nv), `dJ`, `twist` and `bias` (B, F, 6) and
-    `rotation` (B, F, 3, 3) are filled when not empty."""
+    """The tree walk; `J` (B or 0, 6, nv), `dJ`, `twist` and `bias` (B, F, 6), and the
+    base terms `h` (B, n) and `mass_rows` (B, n, nv) of `bodies` (`_base_terms`) are
+    filled when not empty."""
     n = len(parent)
     store_J, store_dJ, twists, biases = len(J) > 0, len(dJ) > 0, len(twist) > 0, len(bias) > 0
-    rotations = len(rotation) > 0
-    rates = store_dJ or biases
+    dynamics = len(h) > 0
+    rates = store_dJ or biases or dynamics
     moving = rates or twists
     scratch = np.zeros((6, J.shape[2]))
     R = np.zeros((n, 3, 3))
@@ -330,10 +341,102 @@ def _kernel(
             if biases:
                 for r in range(6):
                     bias[k, f, r] = oa[j, r]
-            if rotations:
-                for r in range(3):
-                    for c in range(3):
-                        rotation[k, f, r, c] = R[j, r, c]
+        if dynamics:
+            _base_terms(k, parent, kind, idx_v, R, p, ov, oa, Jk, bodies, h, mass_rows)
+
+
+_NO_BODIES = (
+    np.zeros(0, dtype=np.int64),
+    np.zeros(0),
+    np.zeros((0, 3)),
+    np.zeros((0, 3, 3)),
+    np.zeros((0, 0), dtype=np.bool_),
+    np.zeros(3),
+)
+
+
+@njit(cache=True, nogil=True)
+def _base_terms(k, parent, kind, idx_v, R, p, ov, oa, Jk, bodies, h, M):
+    """Sample k's base rows of the dynamics, ``tau_b = h + M q''``, from the walk's state.
+
+    For each body with mass (joint j, mass m, centre of mass c, inertia I_c),
+    in world axes at the origin: its centre ``x = p_j + R_j c``, the wrench
+    ``[F; τ_O]`` its motion needs, ``F = m (ẍ − g)``, ``τ_O = R (I_c α_b + ω_b ×
+    I_c ω_b) + x × F``, once with the joint accelerations 0 (ẍ and α from the
+    bias acceleration ``oa_j``: into ``h``) and once per unit acceleration of
+    each joint coordinate c that moves it (ẍ = a_c + α_c × x, α = α_c, from the
+    Jacobian column ``J_c``, no velocity or gravity terms: into column c of
+    ``M``). Base row r collects ``J_rᵀ [F; τ_O]`` of the bodies its joint
+    carries: pinocchio's RNEA and CRBA base rows, to rounding.
+    """
+    joint, mass, com, inertia, carried, gravity = bodies
+    n = h.shape[1]
+    for b in range(len(joint)):
+        j, m = joint[b], mass[b]
+        x0 = p[j, 0] + R[j, 0, 0] * com[b, 0] + R[j, 0, 1] * com[b, 1] + R[j, 0, 2] * com[b, 2]
+        x1 = p[j, 1] + R[j, 1, 0] * com[b, 0] + R[j, 1, 1] * com[b, 1] + R[j, 1, 2] * com[b, 2]
+        x2 = p[j, 2] + R[j, 2, 0] * com[b, 0] + R[j, 2, 1] * com[b, 1] + R[j, 2, 2] * com[b, 2]
+        w0, w1, w2 = ov[j, 3], ov[j, 4], ov[j, 5]
+        v0 = ov[j, 0] + w1 * x2 - w2 * x1  # ẋ = v_O + ω × x
+        v1 = ov[j, 1] + w2 * x0 - w0 * x2
+        v2 = ov[j, 2] + w0 * x1 - w1 * x0
+        quad0 = w1 * v2 - w2 * v1  # ω × ẋ
+        quad1 = w2 * v0 - w0 * v2
+        quad2 = w0 * v1 - w1 * v0
+        b0 = R[j, 0, 0] * w0 + R[j, 1, 0] * w1 + R[j, 2, 0] * w2  # ω_b = Rᵀ ω
+        b1 = R[j, 0, 1] * w0 + R[j, 1, 1] * w1 + R[j, 2, 1] * w2
+        b2 = R[j, 0, 2] * w0 + R[j, 1, 2] * w1 + R[j, 2, 2] * w2
+        I = inertia[b]
+        h0 = I[0, 0] * b0 + I[0, 1] * b1 + I[0, 2] * b2  # I_c ω_b
+        h1 = I[1, 0] * b0 + I[1, 1] * b1 + I[1, 2] * b2
+        h2 = I[2, 0] * b0 + I[2, 1] * b1 + I[2, 2] * b2
+        g0, g1, g2 = b1 * h2 - b2 * h1, b2 * h0 - b0 * h2, b0 * h1 - b1 * h0  # ω_b × I_c ω_b
+        # a column of -1 is the bias acceleration (into h); then each coordinate's column
+        jj, c, end = j, -1, 0
+        while True:
+            if c == -1:
+                a0, a1, a2, e0, e1, e2 = oa[j, 0], oa[j, 1], oa[j, 2], oa[j, 3], oa[j, 4], oa[j, 5]
+            else:
+                a0, a1, a2, e0, e1, e2 = Jk[0, c], Jk[1, c], Jk[2, c], Jk[3, c], Jk[4, c], Jk[5, c]
+            c0 = R[j, 0, 0] * e0 + R[j, 1, 0] * e1 + R[j, 2, 0] * e2  # α_b = Rᵀ α
+            c1 = R[j, 0, 1] * e0 + R[j, 1, 1] * e1 + R[j, 2, 1] * e2
+            c2 = R[j, 0, 2] * e0 + R[j, 1, 2] * e1 + R[j, 2, 2] * e2
+            t0 = I[0, 0] * c0 + I[0, 1] * c1 + I[0, 2] * c2
+            t1 = I[1, 0] * c0 + I[1, 1] * c1 + I[1, 2] * c2
+            t2 = I[2, 0] * c0 + I[2, 1] * c1 + I[2, 2] * c2
+            f0 = a0 + e1 * x2 - e2 * x1
+            f1 = a1 + e2 * x0 - e0 * x2
+            f2 = a2 + e0 * x1 - e1 * x0
+            if c == -1:  # velocity and gravity terms belong to h
+                f0, f1, f2 = (
+                    f0 + quad0 - gravity[0],
+                    f1 + quad1 - gravity[1],
+                    f2 + quad2 - gravity[2],
+                )
+                t0, t1, t2 = t0 + g0, t1 + g1, t2 + g2
+            f0, f1, f2 = m * f0, m * f1, m * f2
+            W3 = R[j, 0, 0] * t0 + R[j, 0, 1] * t1 + R[j, 0, 2] * t2 + x1 * f2 - x2 * f1
+            W4 = R[j, 1, 0] * t0 + R[j, 1, 1] * t1 + R[j, 1, 2] * t2 + x2 * f0 - x0 * f2
+            W5 = R[j, 2, 0] * t0 + R[j, 2, 1] * t1 + R[j, 2, 2] * t2 + x0 * f1 - x1 * f0
+            for r in range(n):
+                if carried[b, r]:
+                    dot = (
+                        Jk[0, r] * f0 + Jk[1, r] * f1 + Jk[2, r] * f2
+                        + Jk[3, r] * W3 + Jk[4, r] * W4 + Jk[5, r] * W5
+                    )  # fmt: skip
+                    if c == -1:
+                        h[k, r] += dot
+                    else:
+                        M[k, r, c] += dot
+            # the next coordinate moving the body: down its joint's, then up the tree
+            if c == -1 or c + 1 >= end:
+                if c != -1:
+                    jj = parent[jj]
+                if jj <= 0:
+                    break
+                c, end = idx_v[jj], idx_v[jj] + (6 if kind[jj] == FREE_FLYER else 1)
+            else:
+                c += 1
 
 
 @njit(cache=True, inline="always")

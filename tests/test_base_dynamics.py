@@ -1,4 +1,4 @@
-"""The base rows of inverse dynamics from the kinematics' tree walk, against pinocchio's RNEA."""
+"""The base rows of the dynamics from the kinematics' tree walk, against pinocchio's RNEA and CRBA."""
 
 from __future__ import annotations
 
@@ -25,24 +25,36 @@ def _model(name: str) -> pin.Model:
     return model
 
 
+def _terms(model: pin.Model, n: int, q: np.ndarray, v: np.ndarray):
+    table = body_table(model, n)
+    J, _, _, _, terms = frame_motion(
+        kinematic_tree(model), q, v, np.zeros(0, dtype=int), np.zeros((0, 3)), table.arrays
+    )
+    return J, terms
+
+
 @pytest.mark.parametrize("name", ["biped", "solo12", "every_kind"])
-def test_base_rows_equal_pinocchio_rnea(name: str) -> None:
-    """Every row of tau, from the walk's body motion, equals pinocchio's rnea to 1e-9
-    relative, on random states and accelerations."""
+def test_base_terms_equal_pinocchio(name: str) -> None:
+    """h equals RNEA at zero acceleration, M_b the mass matrix (CRBA) and h + M_b a RNEA,
+    in the base rows, to 1e-9 relative on random states."""
     model = _model(name)
+    n = 2 if name == "biped" else 6
     data = model.createData()
     q, v = _random_states(model, 200, seed=len(name) + 1)
     a = np.random.default_rng(4).normal(size=v.shape) * 10.0
-    expected = np.array([pin.rnea(model, data, *row) for row in zip(q, v, a, strict=True)])
-    table = body_table(model)
-    J, com, twist, bias, rotation = frame_motion(
-        kinematic_tree(model), q, v, table.joint, table.com, rotations=True
-    )
-    got = base_rows(table, J, com, twist, bias, rotation, a, model.nv)
-    scale = np.max(np.abs(expected))
-    assert scale > 1.0 and np.max(np.abs(got - expected)) < 1e-9 * scale
-    n = 6 if name != "biped" else 2
-    np.testing.assert_array_equal(base_rows(table, J, com, twist, bias, rotation, a, n), got[:, :n])
+    _, (h, M) = _terms(model, n, q, v)
+    zero = np.zeros(model.nv)
+    for k in range(len(q)):
+        rnea = pin.rnea(model, data, q[k], v[k], a[k])[:n]
+        bias = pin.rnea(model, data, q[k], v[k], zero)[:n]
+        mass = pin.crba(model, data, q[k])
+        mass = np.triu(mass) + np.triu(mass, 1).T
+        scale = max(np.abs(rnea).max(), 1.0)
+        assert np.max(np.abs(h[k] - bias)) < 1e-9 * scale
+        assert np.max(np.abs(M[k] - mass[:n])) < 1e-9 * max(np.abs(mass).max(), 1.0)
+        assert np.max(np.abs(base_rows(h[k : k + 1], M[k : k + 1], a[k : k + 1])[0] - rnea)) < (
+            1e-9 * scale
+        )
 
 
 def test_weight_at_rest_is_carried_by_the_vertical_slide() -> None:
@@ -50,11 +62,8 @@ def test_weight_at_rest_is_carried_by_the_vertical_slide() -> None:
     model = ROBOT.model
     q = np.tile(pin.neutral(model), (3, 1))
     zero = np.zeros((3, model.nv))
-    table = body_table(model)
-    J, com, twist, bias, rotation = frame_motion(
-        kinematic_tree(model), q, zero, table.joint, table.com, rotations=True
-    )
-    tau = base_rows(table, J, com, twist, bias, rotation, zero, ROBOT.n_base)
+    J, (h, M) = _terms(model, ROBOT.n_base, q, zero)
+    tau = base_rows(h, M, zero)
     vertical = np.flatnonzero(np.all(np.isclose(J[0, :, : ROBOT.n_base].T, [0, 0, 1, 0, 0, 0]), 1))
     assert len(vertical) == 1
     np.testing.assert_allclose(tau[:, vertical[0]], ROBOT.weight, rtol=1e-12)
