@@ -29,19 +29,12 @@ import pinocchio as pin
 from cfest.base_dynamics import BodyTable
 from cfest.errors import UsageError
 from cfest.model import RobotModel
-from cfest.world_kinematics import frame_motion, frame_positions_and_jacobian, kinematic_tree
+from cfest.world_kinematics import frame_motion, frame_positions_and_jacobian
 
 
 def support_masks(robot: RobotModel) -> np.ndarray:
     """(C, nv) bool: the velocity coordinates that move each contact frame."""
-    model = robot.model
-    mask = np.zeros((len(robot.contact_frames), robot.nv), dtype=bool)
-    for i, frame in enumerate(robot.contact_frames):
-        for joint in model.supports[model.frames[frame].parentJoint]:
-            jm = model.joints[joint]
-            if joint > 0:
-                mask[i, jm.idx_v : jm.idx_v + jm.nv] = True
-    return mask
+    return robot.contact_support
 
 
 def _rows_cols(a: np.ndarray, idx: np.ndarray | slice, cols: np.ndarray) -> np.ndarray:
@@ -183,7 +176,7 @@ def contact_kinematics(
     frames = [*robot.contact_frames, *([] if free else [robot.base_frame])]
     n_contacts = len(robot.contact_frames)
     terms = None
-    tree = kinematic_tree(robot.model)
+    tree = robot.tree
     if tree is not None:
         joint = np.array([robot.model.frames[f].parentJoint for f in frames])
         offset = np.array([robot.model.frames[f].placement.translation for f in frames])

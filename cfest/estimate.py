@@ -302,10 +302,8 @@ def _put_flight(out: ContactSolution, target: slice, flight: np.ndarray, b) -> N
     for name in ("force", "split_force", "total_force", "total_moment", "observable"):
         getattr(out, name)[target][flight] = 0
     out.total_observable[target][flight] = True
-    if b is None:
-        b = np.full((len(flight), out.generalized_force.shape[1]), np.nan)
-    out.generalized_force[target][flight] = b
-    out.residual[target][flight] = np.linalg.norm(b, axis=1)
+    out.generalized_force[target][flight] = np.nan if b is None else b
+    out.residual[target][flight] = np.nan if b is None else np.linalg.norm(b, axis=1)
 
 
 def empty_solution(

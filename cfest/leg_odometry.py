@@ -32,7 +32,7 @@ from cfest.contact_kinematics import contact_kinematics
 from cfest.filtering import smooth_switching
 from cfest.model import RobotModel
 from cfest.parallel import default_workers
-from cfest.world_kinematics import frame_twists, kinematic_tree
+from cfest.world_kinematics import frame_twists
 
 ODOMETRY_CHUNK = 8192  # samples per batch of kinematics: bounds memory (6 * nv floats a sample)
 
@@ -82,7 +82,7 @@ def leg_odometry(
     t, n = len(joint_position), geometry.axes_world.shape[1]
     pinv_axes = np.linalg.pinv(geometry.axes_world)  # (n, 3)
     count = usable.sum(axis=1)
-    tree = kinematic_tree(robot.model)
+    tree = robot.tree
     if reuse is not None and reuse[0].shape == usable.shape:
         changed = np.flatnonzero(np.any(reuse[0] != usable, axis=1))
         velocity, height = reuse[1].velocity.copy(), reuse[1].contact_height.copy()

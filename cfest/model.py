@@ -25,6 +25,7 @@ import pinocchio as pin
 
 from cfest.config import RobotConfig
 from cfest.errors import ConfigError, ModelMismatch, closest
+from cfest.world_kinematics import KinematicTree, kinematic_tree
 
 WORLD_ALIGNED = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 GRAVITY = np.array([0.0, 0.0, -9.81])
@@ -73,6 +74,23 @@ class RobotModel:
     @property
     def nv(self) -> int:
         return int(self.model.nv)
+
+    @cached_property
+    def tree(self) -> KinematicTree | None:
+        """`cfest.world_kinematics.kinematic_tree` of the model (None: a joint it does not cover)."""
+        return kinematic_tree(self.model)
+
+    @cached_property
+    def contact_support(self) -> np.ndarray:
+        """(C, nv) bool: the velocity coordinates that move each contact frame."""
+        model = self.model
+        mask = np.zeros((len(self.contact_frames), self.nv), dtype=bool)
+        for i, frame in enumerate(self.contact_frames):
+            for joint in model.supports[model.frames[frame].parentJoint]:
+                jm = model.joints[joint]
+                if joint > 0:
+                    mask[i, jm.idx_v : jm.idx_v + jm.nv] = True
+        return mask
 
     @cached_property
     def mass(self) -> float:
