@@ -28,8 +28,9 @@ class BodyTable:
         joint: (M,) the joint carrying each body. mass: (M,) [kg]. com: (M, 3)
             centre of mass in that joint's frame [m]. inertia: (M, 3, 3) about
             the centre of mass, joint axes [kg m^2].
-        carried: (M, n) whether base coordinate r's joint carries the body (is
-            its joint or an ancestor of it).
+        deeper: (n, nv) for base row r and coordinate c, the deeper of their two
+            joints when one carries the other (whose composite inertia couples
+            them), else 0; ``deeper[r, r]`` is row r's own joint.
         gravity: (3,) [m/s^2].
     """
 
@@ -37,13 +38,13 @@ class BodyTable:
     mass: np.ndarray
     com: np.ndarray
     inertia: np.ndarray
-    carried: np.ndarray
+    deeper: np.ndarray
     gravity: np.ndarray
 
     @property
     def arrays(self) -> tuple[np.ndarray, ...]:
         """The fields in the order the compiled walk takes them."""
-        return (self.joint, self.mass, self.com, self.inertia, self.carried, self.gravity)
+        return (self.joint, self.mass, self.com, self.inertia, self.deeper, self.gravity)
 
 
 def body_table(model: pin.Model, n: int) -> BodyTable:
@@ -54,16 +55,20 @@ def body_table(model: pin.Model, n: int) -> BodyTable:
     for i in range(1, model.njoints):
         jm = model.joints[i]
         joint_of_v[jm.idx_v : jm.idx_v + jm.nv] = i
-    carried = np.zeros((len(joints), n), dtype=np.bool_)
-    for b, j in enumerate(joints):
-        chain = set(model.supports[j])
-        carried[b] = [joint_of_v[r] in chain for r in range(n)]
+    deeper = np.zeros((n, model.nv), dtype=np.int64)
+    for r in range(n):
+        for c in range(model.nv):
+            jr, jc = int(joint_of_v[r]), int(joint_of_v[c])
+            if jr in model.supports[jc]:
+                deeper[r, c] = jc
+            elif jc in model.supports[jr]:
+                deeper[r, c] = jr
     return BodyTable(
         joint=np.array(joints, dtype=np.int64),
         mass=np.array([model.inertias[i].mass for i in joints]),
         com=np.array([model.inertias[i].lever for i in joints]).reshape(-1, 3),
         inertia=np.array([model.inertias[i].inertia for i in joints]).reshape(-1, 3, 3),
-        carried=carried,
+        deeper=deeper,
         gravity=np.array(model.gravity.linear, dtype=float),
     )
 

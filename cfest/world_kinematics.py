@@ -181,7 +181,7 @@ def frame_motion(
     none = np.zeros((0, 6, tree.nv))
     terms = None
     if bodies is not None:
-        n = bodies[4].shape[1]
+        n = bodies[4].shape[0]  # the rows of `deeper`: base coordinates
         terms = (np.zeros((b, n)), np.zeros((b, n, tree.nv)))
     dynamics = None if terms is None else (bodies, *terms)
     placed = _run(tree, q, v, frame_joint, frame_translation, J, none, twist, bias, dynamics)
@@ -253,6 +253,7 @@ def _kernel(
     ov = np.zeros((n, 6))
     oa = np.zeros((n, 6))
     column = np.empty(6)
+    IC, W, y = np.zeros((n, 6, 6)), np.zeros((n, 6)), np.empty(6)  # scratch of `_base_terms`
     A = np.empty((3, 3))
     M = np.empty((3, 3))
     w = np.empty(3)
@@ -342,7 +343,7 @@ def _kernel(
                 for r in range(6):
                     bias[k, f, r] = oa[j, r]
         if dynamics:
-            _base_terms(k, parent, kind, idx_v, R, p, ov, oa, Jk, bodies, h, mass_rows)
+            _base_terms(k, parent, kind, idx_v, R, p, ov, oa, Jk, bodies, h, mass_rows, IC, W, y)
 
 
 _NO_BODIES = (
@@ -350,93 +351,112 @@ _NO_BODIES = (
     np.zeros(0),
     np.zeros((0, 3)),
     np.zeros((0, 3, 3)),
-    np.zeros((0, 0), dtype=np.bool_),
+    np.zeros((0, 0), dtype=np.int64),
     np.zeros(3),
 )
 
 
 @njit(cache=True, nogil=True)
-def _base_terms(k, parent, kind, idx_v, R, p, ov, oa, Jk, bodies, h, M):
+def _base_terms(k, parent, kind, idx_v, R, p, ov, oa, Jk, bodies, h, M, IC, W, y):
     """Sample k's base rows of the dynamics, ``tau_b = h + M q''``, from the walk's state.
 
-    For each body with mass (joint j, mass m, centre of mass c, inertia I_c),
-    in world axes at the origin: its centre ``x = p_j + R_j c``, the wrench
-    ``[F; τ_O]`` its motion needs, ``F = m (ẍ − g)``, ``τ_O = R (I_c α_b + ω_b ×
-    I_c ω_b) + x × F``, once with the joint accelerations 0 (ẍ and α from the
-    bias acceleration ``oa_j``: into ``h``) and once per unit acceleration of
-    each joint coordinate c that moves it (ẍ = a_c + α_c × x, α = α_c, from the
-    Jacobian column ``J_c``, no velocity or gravity terms: into column c of
-    ``M``). Base row r collects ``J_rᵀ [F; τ_O]`` of the bodies its joint
-    carries: pinocchio's RNEA and CRBA base rows, to rounding.
+    In world axes at the origin, each body with mass (joint j, mass m, centre
+    of mass c, inertia I_c) has its centre at ``x = p_j + R_j c`` and the
+    spatial inertia ``[[m, −m[x]×], [m[x]×, R I_c Rᵀ − m[x]×[x]×]]``; summed over
+    each joint's subtree these are the composite inertias, and
+    ``M[r, c] = J_rᵀ I^C J_c`` with I^C that of the deeper of the two
+    coordinates' joints (CRBA). ``h`` is RNEA at zero joint acceleration: each
+    body's wrench ``[F; τ_O]``, ``F = m (ẍ − g)``, ``τ_O = R (I_c α_b + ω_b × I_c
+    ω_b) + x × F``, from its bias acceleration ``oa_j``, summed over the subtree
+    of row r's joint and projected on ``J_r``. `IC` (N, 6, 6), `W` (N, 6) and `y`
+    (6,) are scratch.
     """
-    joint, mass, com, inertia, carried, gravity = bodies
-    n = h.shape[1]
+    joint, mass, com, inertia, deeper, gravity = bodies
+    n, nv, n_joints = h.shape[1], M.shape[2], len(parent)
+    IC[:] = 0.0
+    W[:] = 0.0
     for b in range(len(joint)):
         j, m = joint[b], mass[b]
         x0 = p[j, 0] + R[j, 0, 0] * com[b, 0] + R[j, 0, 1] * com[b, 1] + R[j, 0, 2] * com[b, 2]
         x1 = p[j, 1] + R[j, 1, 0] * com[b, 0] + R[j, 1, 1] * com[b, 1] + R[j, 1, 2] * com[b, 2]
         x2 = p[j, 2] + R[j, 2, 0] * com[b, 0] + R[j, 2, 1] * com[b, 1] + R[j, 2, 2] * com[b, 2]
+        I = inertia[b]
+        # the spatial inertia at the origin, into joint j's composite
+        for r in range(3):
+            for c in range(3):
+                s = 0.0
+                for u in range(3):
+                    s += R[j, r, u] * (
+                        I[u, 0] * R[j, c, 0] + I[u, 1] * R[j, c, 1] + I[u, 2] * R[j, c, 2]
+                    )
+                IC[j, 3 + r, 3 + c] += s
+        xx = x0 * x0 + x1 * x1 + x2 * x2
+        X = ((0.0, -x2, x1), (x2, 0.0, -x0), (-x1, x0, 0.0))  # [x]×
+        xv = (x0, x1, x2)
+        for r in range(3):
+            IC[j, r, r] += m
+            IC[j, 3 + r, 3 + r] += m * xx
+            for c in range(3):
+                IC[j, 3 + r, 3 + c] -= m * xv[r] * xv[c]
+                IC[j, r, 3 + c] -= m * X[r][c]
+                IC[j, 3 + r, c] += m * X[r][c]
+        # the wrench of its motion at zero joint acceleration
         w0, w1, w2 = ov[j, 3], ov[j, 4], ov[j, 5]
+        e0, e1, e2 = oa[j, 3], oa[j, 4], oa[j, 5]
         v0 = ov[j, 0] + w1 * x2 - w2 * x1  # ẋ = v_O + ω × x
         v1 = ov[j, 1] + w2 * x0 - w0 * x2
         v2 = ov[j, 2] + w0 * x1 - w1 * x0
-        quad0 = w1 * v2 - w2 * v1  # ω × ẋ
-        quad1 = w2 * v0 - w0 * v2
-        quad2 = w0 * v1 - w1 * v0
+        f0 = m * (oa[j, 0] + e1 * x2 - e2 * x1 + w1 * v2 - w2 * v1 - gravity[0])  # m (ẍ − g)
+        f1 = m * (oa[j, 1] + e2 * x0 - e0 * x2 + w2 * v0 - w0 * v2 - gravity[1])
+        f2 = m * (oa[j, 2] + e0 * x1 - e1 * x0 + w0 * v1 - w1 * v0 - gravity[2])
         b0 = R[j, 0, 0] * w0 + R[j, 1, 0] * w1 + R[j, 2, 0] * w2  # ω_b = Rᵀ ω
         b1 = R[j, 0, 1] * w0 + R[j, 1, 1] * w1 + R[j, 2, 1] * w2
         b2 = R[j, 0, 2] * w0 + R[j, 1, 2] * w1 + R[j, 2, 2] * w2
-        I = inertia[b]
+        c0 = R[j, 0, 0] * e0 + R[j, 1, 0] * e1 + R[j, 2, 0] * e2  # α_b = Rᵀ α
+        c1 = R[j, 0, 1] * e0 + R[j, 1, 1] * e1 + R[j, 2, 1] * e2
+        c2 = R[j, 0, 2] * e0 + R[j, 1, 2] * e1 + R[j, 2, 2] * e2
         h0 = I[0, 0] * b0 + I[0, 1] * b1 + I[0, 2] * b2  # I_c ω_b
         h1 = I[1, 0] * b0 + I[1, 1] * b1 + I[1, 2] * b2
         h2 = I[2, 0] * b0 + I[2, 1] * b1 + I[2, 2] * b2
-        g0, g1, g2 = b1 * h2 - b2 * h1, b2 * h0 - b0 * h2, b0 * h1 - b1 * h0  # ω_b × I_c ω_b
-        # a column of -1 is the bias acceleration (into h); then each coordinate's column
-        jj, c, end = j, -1, 0
-        while True:
-            if c == -1:
-                a0, a1, a2, e0, e1, e2 = oa[j, 0], oa[j, 1], oa[j, 2], oa[j, 3], oa[j, 4], oa[j, 5]
-            else:
-                a0, a1, a2, e0, e1, e2 = Jk[0, c], Jk[1, c], Jk[2, c], Jk[3, c], Jk[4, c], Jk[5, c]
-            c0 = R[j, 0, 0] * e0 + R[j, 1, 0] * e1 + R[j, 2, 0] * e2  # α_b = Rᵀ α
-            c1 = R[j, 0, 1] * e0 + R[j, 1, 1] * e1 + R[j, 2, 1] * e2
-            c2 = R[j, 0, 2] * e0 + R[j, 1, 2] * e1 + R[j, 2, 2] * e2
-            t0 = I[0, 0] * c0 + I[0, 1] * c1 + I[0, 2] * c2
-            t1 = I[1, 0] * c0 + I[1, 1] * c1 + I[1, 2] * c2
-            t2 = I[2, 0] * c0 + I[2, 1] * c1 + I[2, 2] * c2
-            f0 = a0 + e1 * x2 - e2 * x1
-            f1 = a1 + e2 * x0 - e0 * x2
-            f2 = a2 + e0 * x1 - e1 * x0
-            if c == -1:  # velocity and gravity terms belong to h
-                f0, f1, f2 = (
-                    f0 + quad0 - gravity[0],
-                    f1 + quad1 - gravity[1],
-                    f2 + quad2 - gravity[2],
-                )
-                t0, t1, t2 = t0 + g0, t1 + g1, t2 + g2
-            f0, f1, f2 = m * f0, m * f1, m * f2
-            W3 = R[j, 0, 0] * t0 + R[j, 0, 1] * t1 + R[j, 0, 2] * t2 + x1 * f2 - x2 * f1
-            W4 = R[j, 1, 0] * t0 + R[j, 1, 1] * t1 + R[j, 1, 2] * t2 + x2 * f0 - x0 * f2
-            W5 = R[j, 2, 0] * t0 + R[j, 2, 1] * t1 + R[j, 2, 2] * t2 + x0 * f1 - x1 * f0
-            for r in range(n):
-                if carried[b, r]:
-                    dot = (
-                        Jk[0, r] * f0 + Jk[1, r] * f1 + Jk[2, r] * f2
-                        + Jk[3, r] * W3 + Jk[4, r] * W4 + Jk[5, r] * W5
-                    )  # fmt: skip
-                    if c == -1:
-                        h[k, r] += dot
-                    else:
-                        M[k, r, c] += dot
-            # the next coordinate moving the body: down its joint's, then up the tree
-            if c == -1 or c + 1 >= end:
-                if c != -1:
-                    jj = parent[jj]
-                if jj <= 0:
-                    break
-                c, end = idx_v[jj], idx_v[jj] + (6 if kind[jj] == FREE_FLYER else 1)
-            else:
-                c += 1
+        t0 = I[0, 0] * c0 + I[0, 1] * c1 + I[0, 2] * c2 + b1 * h2 - b2 * h1
+        t1 = I[1, 0] * c0 + I[1, 1] * c1 + I[1, 2] * c2 + b2 * h0 - b0 * h2
+        t2 = I[2, 0] * c0 + I[2, 1] * c1 + I[2, 2] * c2 + b0 * h1 - b1 * h0
+        W[j, 0] += f0
+        W[j, 1] += f1
+        W[j, 2] += f2
+        W[j, 3] += R[j, 0, 0] * t0 + R[j, 0, 1] * t1 + R[j, 0, 2] * t2 + x1 * f2 - x2 * f1
+        W[j, 4] += R[j, 1, 0] * t0 + R[j, 1, 1] * t1 + R[j, 1, 2] * t2 + x2 * f0 - x0 * f2
+        W[j, 5] += R[j, 2, 0] * t0 + R[j, 2, 1] * t1 + R[j, 2, 2] * t2 + x0 * f1 - x1 * f0
+    for i in range(n_joints - 1, 0, -1):  # leaves to root: each joint's subtree
+        lam = parent[i]
+        if lam > 0:
+            for r in range(6):
+                W[lam, r] += W[i, r]
+                for c in range(6):
+                    IC[lam, r, c] += IC[i, r, c]
+    for r in range(n):
+        jr = deeper[r, r]  # row r's own joint
+        acc = 0.0
+        for u in range(6):
+            acc += Jk[u, r] * W[jr, u]
+        h[k, r] = acc
+    for c in range(nv):
+        last = -1
+        for r in range(n):
+            d = deeper[r, c]
+            if d <= 0:
+                continue
+            if d != last:  # y = I^C_d J_c
+                for u in range(6):
+                    acc = 0.0
+                    for w in range(6):
+                        acc += IC[d, u, w] * Jk[w, c]
+                    y[u] = acc
+                last = d
+            acc = 0.0
+            for u in range(6):
+                acc += Jk[u, r] * y[u]
+            M[k, r, c] = acc
 
 
 @njit(cache=True, inline="always")
