@@ -156,10 +156,10 @@ def contact_kinematics(
 
     The world Jacobians, the contact bodies' twists and bias accelerations and
     the contact (and, for a non-free-flyer, base) frame positions come from one
-    compiled pass over the kinematic tree (`cfest.world_kinematics`). A model with a joint that pass does not cover
-    takes one pinocchio call per sample (``computeJointJacobiansTimeVariation``,
-    or ``computeJointJacobians`` without `rates`, and ``updateFramePlacement``),
-    with the same result.
+    compiled pass over the kinematic tree (`cfest.world_kinematics`). A model
+    with a joint that pass does not cover takes one pinocchio call per sample
+    (``computeJointJacobiansTimeVariation``, or ``computeJointJacobians``
+    without `rates`, and ``updateFramePlacement``), with the same result.
 
     Args:
         robot: The model.

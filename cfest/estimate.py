@@ -14,12 +14,11 @@ drift is the classical acceleration of the contact constraint (`cfest.model`),
 so ``f`` is the force on the robot in world axes.
 
 Work is batched: per chunk of the samples with a contact in stance, one compiled
-walk of the kinematic tree gives the contact kinematics and the bodies' motion
-(`cfest.contact_kinematics`); one compiled pass solves eq. (3) limb by limb
-(`cfest.stance_kernel`), one gives ``tau_b`` from the bodies' motion
-(`cfest.base_dynamics`, equal to pinocchio's RNEA; models the walk does not
-cover use pinocchio's batched RNEA), and per contact pattern one compiled pass
-solves for the forces (`cfest.split`). Flight samples have no contact and no
+walk of the kinematic tree gives the contact kinematics and ``tau_b``'s terms
+``h + M_b q''`` (`cfest.contact_kinematics`, `cfest.base_dynamics`; equal to
+pinocchio's RNEA; models the walk does not cover use pinocchio's batched RNEA);
+one compiled pass solves eq. (3) limb by limb (`cfest.stance_kernel`), and per
+contact pattern one compiled pass solves for the forces (`cfest.split`). Flight samples have no contact and no
 forces: they need only their RNEA base rows, kept as a diagnostic (and skipped
 with ``stance_only``).
 """
