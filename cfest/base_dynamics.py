@@ -1,15 +1,15 @@
 """The base rows of the dynamics from the tree walk of the contact kinematics.
 
 Eq. (25) needs ``tau_b = RNEA(q, qdot, q''*)[:n]``, which is affine in the
-accelerations: ``tau_b = h(q, qdot) + M_b(q) q''*``, with ``h`` the base rows of
-RNEA at zero acceleration (velocity and gravity terms) and ``M_b`` the base rows
-of the mass matrix. The compiled walk that gives the contact Jacobians
-(`cfest.world_kinematics`) also gives both, before ``q''*`` is known: ``h``
-from each massive body's wrench at its bias acceleration, ``M_b`` from the
-composite inertias (CRBA), in `cfest.world_kinematics._base_terms`; `cfest.contact_kinematics.contact_kinematics` asks
-for them with ``dynamics=``. Then ``tau_b`` costs one small product per
-sample. The tests check ``h``, ``M_b`` and ``tau_b`` against pinocchio's RNEA
-and CRBA. Models the walk does not cover use pinocchio's RNEA.
+accelerations: ``tau_b = h(q, qdot) + M_b(q) q''*``, with ``h`` the base rows of RNEA at
+zero acceleration (velocity and gravity terms) and ``M_b`` the base rows of the mass
+matrix. The compiled walk that gives the contact Jacobians (`cfest.world_kinematics`)
+also gives both, before ``q''*`` is known: ``h`` from each massive body's wrench at its
+bias acceleration, ``M_b`` from the composite inertias (CRBA), in
+`cfest.world_kinematics._base_terms`; `cfest.contact_kinematics.contact_kinematics` asks
+for them with ``dynamics=``. Then ``tau_b`` costs one small product per sample. The
+tests check ``h``, ``M_b`` and ``tau_b`` against pinocchio's RNEA and CRBA. Models the
+walk does not cover use pinocchio's RNEA.
 """
 
 from __future__ import annotations

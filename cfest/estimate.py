@@ -13,14 +13,13 @@ tests check both agree). Contact Jacobians are LOCAL_WORLD_ALIGNED and the
 drift is the classical acceleration of the contact constraint (`cfest.model`),
 so ``f`` is the force on the robot in world axes.
 
-Work is batched: per chunk of the samples with a contact in stance, one compiled
-walk of the kinematic tree gives the contact kinematics and ``tau_b``'s terms
-``h + M_b q''`` (`cfest.contact_kinematics`, `cfest.base_dynamics`; equal to
-pinocchio's RNEA; models the walk does not cover use pinocchio's batched RNEA);
-one compiled pass solves eq. (3) limb by limb (`cfest.stance_kernel`), and per
-contact pattern one compiled pass solves for the forces (`cfest.split`). Flight samples have no contact and no
-forces: they need only their RNEA base rows, kept as a diagnostic (and skipped
-with ``stance_only``).
+Work is batched: per chunk of the samples with a contact in stance, one compiled walk of
+the kinematic tree gives the contact kinematics and ``tau_b``'s terms ``h + M_b q''``
+(`cfest.contact_kinematics`, `cfest.base_dynamics`; equal to pinocchio's RNEA; models
+the walk does not cover use pinocchio's batched RNEA); one compiled pass solves eq. (3)
+limb by limb (`cfest.stance_kernel`), and per contact pattern one compiled pass solves
+for the forces (`cfest.split`). Flight samples have no contact and no forces: they need
+only their RNEA base rows, kept as a diagnostic (and skipped with ``stance_only``).
 """
 
 from __future__ import annotations

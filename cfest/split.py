@@ -16,14 +16,14 @@ A direction of a contact force that ``G`` cannot see at all (the y force of a
 planar x-z base) is reported as 0: the minimum-norm solution has no
 component there. Observability is judged on the visible directions only.
 
-Speed: the problems are tiny (n <= 6 rows for eq. 25) and solved for
-thousands of samples at once. Generic batched SVD pseudo-inverses cost 3-9 us
-a sample; instead the solver picks, per contact pattern, a full-rank form
-solved sample by sample by a compiled QR (`cfest.split_kernel`): ``G`` itself when it has full row rank, or
-``G`` stacked on a basis of its null space that is known in closed form (a
-contact's invisible directions; the squeeze between two point contacts on a
-6-DoF base). Ill-conditioned samples, and patterns the closed forms do not
-cover, fall back to the SVD pseudo-inverse.
+Speed: the problems are tiny (n <= 6 rows for eq. 25) and solved for thousands of
+samples at once. Generic batched SVD pseudo-inverses cost 3-9 us a sample; instead the
+solver picks, per contact pattern, a full-rank form solved sample by sample by a
+compiled QR (`cfest.split_kernel`): ``G`` itself when it has full row rank, or ``G``
+stacked on a basis of its null space that is known in closed form (a contact's invisible
+directions; the squeeze between two point contacts on a 6-DoF base). Ill-conditioned
+samples, and patterns the closed forms do not cover, fall back to the SVD
+pseudo-inverse.
 
 `friction_cone_split` is the other modelling choice for unobservable
 samples: unilateral contacts inside a linearized friction cone.
