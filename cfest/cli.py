@@ -267,7 +267,7 @@ def _check_output(path: Path, force: bool) -> None:
         raise OutputError(f"cannot write '{path}': folder '{parent}' is not writable")
 
 
-MMAP_THRESHOLD = 256 * 1024  # arrays above this get their own pages, returned when freed
+MMAP_THRESHOLD = 8 * 1024 * 1024  # arrays above this get their own pages, returned when freed
 
 
 def return_freed_memory() -> None:
@@ -276,14 +276,30 @@ def return_freed_memory() -> None:
     glibc raises its mmap threshold each time a large block is freed, up to
     32 MB, and serves later arrays below it from the heap, which does not
     shrink: a long log's 20 MB temporaries then stay resident after use. A
-    fixed threshold keeps every large array in its own mapping. Elsewhere (no
-    glibc) this does nothing.
+    fixed 8 MB threshold keeps those in their own mappings, returned when
+    freed, while arrays the size of a 10-minute log's column (4.8 MB) reuse
+    heap pages: mapping each of those afresh costs a page fault per 4 kB
+    (about 0.8 s of system time on that log at a 256 kB threshold, for the
+    same peak). Elsewhere (no glibc) this does nothing.
     """
     try:
         libc = ctypes.CDLL("libc.so.6")
         libc.mallopt(-3, MMAP_THRESHOLD)  # M_MMAP_THRESHOLD
     except (OSError, AttributeError):
         pass
+
+
+def one_blas_thread() -> None:
+    """Keep OpenBLAS (numpy's, scipy's) to one thread, unless the user chose a count.
+
+    cfest spreads its own work over the cores (forked estimate workers, the
+    filters' and the reader's threads); BLAS threads on top only spin against
+    them: on a 10-minute log they cost about 0.8 s of CPU for no gain. The
+    library reads the variable when it loads, so this works only before numpy
+    is imported, as it is at the command's start; later it does nothing.
+    """
+    if "numpy" not in sys.modules:
+        os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -293,6 +309,7 @@ def main(argv: list[str] | None = None) -> int:
     are collected, not printed: a failed run shows only its error line, a
     finished one a single note about them.
     """
+    one_blas_thread()
     return_freed_memory()
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", RuntimeWarning)

@@ -130,3 +130,47 @@ def test_view_without_a_display_says_what_to_do(capsys, tmp_path: Path, monkeypa
     assert re.fullmatch(
         r"error: no display to open the viewer on; .*Rerun viewer 0\.41\.0\)\n", stderr
     )
+
+
+def fresh_python(code: str, **env: str | None) -> str:
+    """Run ``code`` in a new interpreter and return what it printed; ``env`` sets (a
+    string) or removes (None) environment variables."""
+    import os
+
+    environ = {k: v for k, v in {**os.environ, **env}.items() if v is not None}
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=environ)
+    assert done.returncode == 0, done.stderr
+    return done.stdout.strip()
+
+
+@pytest.mark.parametrize(("user_value", "expected"), [(None, "1"), ("2", "2")])
+def test_command_keeps_blas_to_one_thread_unless_told(user_value, expected) -> None:
+    """The command's start limits OpenBLAS to one thread and keeps a count the user set;
+    once numpy is loaded (too late for the limit to matter) it leaves the variable alone."""
+    show = (
+        "from cfest.cli import one_blas_thread; one_blas_thread();"
+        "import os; print(os.environ.get('OPENBLAS_NUM_THREADS'))"
+    )
+    assert fresh_python(show, OPENBLAS_NUM_THREADS=user_value) == expected
+    assert fresh_python("import numpy;" + show, OPENBLAS_NUM_THREADS=None) == "None"
+
+
+def test_package_loads_its_modules_on_first_use() -> None:
+    """``import cfest`` and the command line's module load no numerics; a name from the
+    package loads its module when first used."""
+    heavy = ("numpy", "pinocchio", "scipy", "filterpy", "numba")
+    probe = "import sys, {module}; print(','.join(m for m in {heavy} if m in sys.modules))"
+    assert fresh_python(probe.format(module="cfest", heavy=heavy)) == ""
+    assert fresh_python(probe.format(module="cfest.cli", heavy=heavy)) == ""
+    used = (
+        "import sys, cfest; f = cfest.run_estimate; print(f.__module__, 'pinocchio' in sys.modules)"
+    )
+    assert fresh_python(used) == "cfest.pipeline True"
+    missing = "import cfest\ntry:\n    cfest.nothing\nexcept AttributeError as e:\n    print(e)"
+    assert fresh_python(missing) == "module 'cfest' has no attribute 'nothing'"
+    assert (
+        fresh_python(
+            "import cfest; print(sorted(cfest._HOME) == sorted(set(cfest.__all__) - {'__version__'}))"
+        )
+        == "True"
+    )
