@@ -279,7 +279,7 @@ def return_freed_memory() -> None:
     fixed 8 MB threshold keeps those in their own mappings, returned when
     freed, while arrays the size of a 10-minute log's column (4.8 MB) reuse
     heap pages: mapping each of those afresh costs a page fault per 4 kB
-    (about 0.8 s of system time on that log at a 256 kB threshold, for the
+    (about 1 s of system time on that log at a 256 kB threshold, for the
     same peak). Elsewhere (no glibc) this does nothing.
     """
     try:

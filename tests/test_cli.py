@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import re
 import subprocess
 import sys
@@ -135,8 +136,6 @@ def test_view_without_a_display_says_what_to_do(capsys, tmp_path: Path, monkeypa
 def fresh_python(code: str, **env: str | None) -> str:
     """Run ``code`` in a new interpreter and return what it printed; ``env`` sets (a
     string) or removes (None) environment variables."""
-    import os
-
     environ = {k: v for k, v in {**os.environ, **env}.items() if v is not None}
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=environ)
     assert done.returncode == 0, done.stderr
