@@ -51,8 +51,9 @@ def encoder_signal(duration_s: float, rng: np.random.Generator) -> np.ndarray:
     return np.round(signal / STEP) * STEP
 
 
-def filterpy_run(kf, x0: np.ndarray, P0: np.ndarray, z: np.ndarray) -> np.ndarray:
+def filterpy_run(model, x0: np.ndarray, P0: np.ndarray, z: np.ndarray) -> np.ndarray:
     """(T, K, n) smoothed states by filterpy, channel by channel, step by step."""
+    kf = model.filterpy()
     n = len(x0[0])
     out = np.empty((len(z), z.shape[1], n))
     for c in range(z.shape[1]):

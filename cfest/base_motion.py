@@ -21,11 +21,11 @@ from dataclasses import dataclass
 
 import numpy as np
 import pinocchio as pin
-from scipy.spatial.transform import Rotation
 
 from cfest.errors import ModelMismatch
 from cfest.filtering import kinematic_model, smooth_shared
 from cfest.model import WORLD_ALIGNED, RobotModel
+from cfest.rotations import quaternion_matrix, rotation_onto_z
 
 MAHONY_GAIN = 1.0  # tilt correction gain [rad/s per unit gravity-direction error]
 STATIONARY_MIN_S = 0.25  # shortest stationary stretch used for the gyro bias [s]
@@ -167,7 +167,7 @@ def angular_motion(
     res = smooth_shared(kf, x0, omega_base, causal=causal)
     omega = res.mean[:, :, 0]
     if orientation_imu is not None:
-        world_imu = Rotation.from_quat(orientation_imu).as_matrix()
+        world_imu = quaternion_matrix(orientation_imu)
         rotation = world_imu @ geometry.rotation_base_imu.T
         notes.append("orientation from the IMU quaternion")
     else:
@@ -222,8 +222,7 @@ def mahony(omega_base: np.ndarray, specific_force_base: np.ndarray, dt: float) -
 
 def _tilt(up_base: np.ndarray) -> np.ndarray:
     """The zero-yaw rotation that maps `up_base` onto world +z."""
-    rot, _ = Rotation.align_vectors([[0.0, 0.0, 1.0]], [up_base])
-    return rot.as_matrix()
+    return rotation_onto_z(up_base)
 
 
 def imu_to_base_acceleration(

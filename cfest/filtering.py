@@ -46,14 +46,21 @@ and the RTS smoother, backward from ``xˢ_T = x_T``::
 
 from __future__ import annotations
 
+import importlib.util
 import math
+import sys
 from dataclasses import dataclass
+from functools import cache
+from pathlib import Path
+from types import ModuleType
+from typing import TYPE_CHECKING
 
 import numpy as np
-from filterpy.common import Q_continuous_white_noise
-from filterpy.kalman import KalmanFilter
 
 from cfest import filter_kernels
+
+if TYPE_CHECKING:
+    from filterpy.kalman import KalmanFilter
 
 SETTLE_TOL = 1e-15
 MAX_TRANSIENT = 200_000
@@ -74,15 +81,44 @@ class Smoothed:
     transient: int
 
 
+@dataclass(slots=True)
+class LinearModel:
+    """A linear model with a scalar measurement, and the prior its filter starts from.
+
+    The attributes carry filterpy's names and shapes, so `KalmanFilter`'s
+    and this are read the same way; `filterpy` gives the equivalent filterpy
+    filter, for stepping through with ``predict``/``update``.
+
+    Attributes:
+        F: (n, n) transition. Q: (n, n) process noise.
+        H: (1, n) measurement row. R: (1, 1) measurement noise.
+        P: (n, n) covariance of the state before the first sample.
+    """
+
+    F: np.ndarray
+    Q: np.ndarray
+    H: np.ndarray
+    R: np.ndarray
+    P: np.ndarray
+
+    def filterpy(self) -> KalmanFilter:
+        """filterpy's `KalmanFilter` with this model and prior (x = 0)."""
+        from filterpy.kalman import KalmanFilter
+
+        kf = KalmanFilter(dim_x=len(self.F), dim_z=len(self.H))
+        kf.F, kf.Q, kf.H, kf.R, kf.P = (m.copy() for m in (self.F, self.Q, self.H, self.R, self.P))
+        return kf
+
+
 def kinematic_model(
     order: int, dt: float, noise_density: float, measurement_std: float
-) -> KalmanFilter:
+) -> LinearModel:
     """A chain-of-integrators model observing its first state.
 
     ``order = 3`` is the constant-acceleration model, state ``[x, ẋ, ẍ]`` driven by
     white jerk; ``order = 4`` the constant-jerk model, state ``[x, ẋ, ẍ, x⃛]``
     driven by white snap. ``Q`` is the exact discretization of the continuous
-    white noise of spectral density ``noise_density²``.
+    white noise of spectral density ``noise_density²`` (`process_noise`).
 
     Args:
         order: State dimension, 2 to 4.
@@ -92,25 +128,60 @@ def kinematic_model(
         measurement_std: Measurement noise std [unit].
 
     Returns:
-        A filterpy filter with F, H, Q, R set and x = 0, P = I (callers set both).
+        The model, with P = I (callers set it).
     """
     if order not in (2, 3, 4):
         raise ValueError(f"order must be 2, 3 or 4, found {order}")
-    kf = KalmanFilter(dim_x=order, dim_z=1)
-    kf.F = np.array(
+    F = np.array(
         [
             [dt ** (j - i) / math.factorial(j - i) if j >= i else 0.0 for j in range(order)]
             for i in range(order)
         ]
     )
-    kf.H = np.eye(1, order)
-    kf.Q = Q_continuous_white_noise(order, dt, noise_density**2)
-    kf.R = np.array([[measurement_std**2]])
-    return kf
+    return LinearModel(
+        F=F,
+        Q=process_noise(order, dt, noise_density**2),
+        H=np.eye(1, order),
+        R=np.array([[measurement_std**2]]),
+        P=np.eye(order),
+    )
+
+
+def process_noise(order: int, dt: float, spectral_density: float) -> np.ndarray:
+    """(order, order) Q of a chain of integrators driven by continuous white noise.
+
+    filterpy's `filterpy.common.Q_continuous_white_noise`, run as filterpy
+    defines it (see `_filterpy_discretization`).
+    """
+    return _filterpy_discretization().Q_continuous_white_noise(order, dt, spectral_density)
+
+
+@cache
+def _filterpy_discretization() -> ModuleType:
+    """filterpy's ``filterpy/common/discretization.py``, without filterpy's package ``__init__``.
+
+    ``import filterpy.common`` first runs filterpy's ``__init__``, which imports
+    every filterpy module and, with them, scipy.stats, scipy.optimize and
+    scipy.ndimage: about 0.9 s, half of a command's start. The module that
+    defines the process noise needs only numpy and scipy.linalg, so it is run
+    from its file under a private name. A filterpy already imported, or laid
+    out differently, is imported the usual way.
+    """
+    name = "filterpy.common.discretization"
+    package = importlib.util.find_spec("filterpy") if name not in sys.modules else None
+    path = Path(package.origin).parent / "common" / "discretization.py" if package else None
+    if path is None or not path.is_file():
+        from filterpy.common import discretization
+
+        return discretization
+    spec = importlib.util.spec_from_file_location("cfest._filterpy_discretization", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
 
 
 def smooth_shared(
-    kf: KalmanFilter,
+    kf: LinearModel,
     x0: np.ndarray,
     z: np.ndarray,
     *,
@@ -140,7 +211,7 @@ def smooth_shared(
 
 
 def smooth_pieces(
-    kf: KalmanFilter,
+    kf: LinearModel,
     x0: np.ndarray,
     z: np.ndarray,
     cuts: tuple[int, ...],
@@ -193,7 +264,7 @@ class PieceSmoother:
         tol: Gains whose relative change per step is below this are steady.
     """
 
-    def __init__(self, kf: KalmanFilter, edges: np.ndarray, tol: float = SETTLE_TOL) -> None:
+    def __init__(self, kf: LinearModel, edges: np.ndarray, tol: float = SETTLE_TOL) -> None:
         F, Q, H, R = (np.asarray(m, dtype=float) for m in (kf.F, kf.Q, kf.H, kf.R))
         if H.shape[0] != 1:
             raise ValueError("the shared smoothers take a scalar measurement (H of one row)")

@@ -23,15 +23,13 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
-from filterpy.common import Q_continuous_white_noise
-from scipy.integrate import cumulative_trapezoid
-from scipy.spatial.transform import Rotation
 
 from cfest.base_motion import BaseGeometry
 from cfest.contact_kinematics import contact_kinematics
-from cfest.filtering import smooth_switching
+from cfest.filtering import process_noise, smooth_switching
 from cfest.model import RobotModel
 from cfest.parallel import default_workers
+from cfest.rotations import matrix_quaternion
 from cfest.world_kinematics import frame_twists
 
 ODOMETRY_CHUNK = 8192  # samples per batch of kinematics: bounds memory (6 * nv floats a sample)
@@ -96,7 +94,7 @@ def leg_odometry(
         base_q = np.zeros((len(idx), robot.nq_base))
         base_v = np.zeros((len(idx), robot.n_base))
         if geometry.free_flyer:
-            base_q[:, 3:7] = Rotation.from_matrix(rotation_world_base[idx]).as_quat()
+            base_q[:, 3:7] = matrix_quaternion(rotation_world_base[idx])
             base_v[:, 3:6] = omega_base[idx]
         q = robot.configuration(base_q, joint_position[idx])
         v0 = robot.velocity(base_v, joint_velocity[idx])
@@ -181,7 +179,7 @@ def fuse_linear(
     F = np.eye(3)
     F[0, 1] = dt
     Q = np.zeros((3, 3))
-    Q[:2, :2] = Q_continuous_white_noise(2, dt, jerk_noise**2)
+    Q[:2, :2] = process_noise(2, dt, jerk_noise**2)
     Q[2, 2] = bias_walk**2 * dt
     H = np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 1.0]])
     count = odometry.count
@@ -223,7 +221,8 @@ def base_position(
     Returns:
         (T, n) base coordinates (free-flyer: world position) [m].
     """
-    p = cumulative_trapezoid(velocity, dx=dt, axis=0, initial=0.0)
+    p = np.zeros_like(velocity, dtype=float)  # the trapezoid rule's running integral
+    np.cumsum(dt * (velocity[1:] + velocity[:-1]) / 2.0, axis=0, out=p[1:])
     stance = odometry.count > 0
     up = axes_world[2]  # (n,) height change per unit coordinate
     if not np.any(stance) or up @ up < 1e-12:

@@ -35,7 +35,6 @@ from dataclasses import asdict, dataclass, replace
 from typing import Literal
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from cfest.base_motion import (
     BaseGeometry,
@@ -48,6 +47,7 @@ from cfest.errors import DataError
 from cfest.joint_motion import JointMotion, joint_motion, touchdown_cuts
 from cfest.leg_odometry import base_position, fuse_linear, leg_odometry
 from cfest.model import RobotModel, columns
+from cfest.rotations import matrix_quaternion
 from cfest.signals import SignalSet
 from cfest.state import RobotState
 
@@ -464,7 +464,7 @@ def _assemble(robot, geometry, ang, lin, base_p, sl, out) -> None:
     base_q = base_p
     if geometry.free_flyer:
         rot = ang.rotation_world_base
-        base_q = np.concatenate([base_p, Rotation.from_matrix(rot).as_quat()], axis=1)
+        base_q = np.concatenate([base_p, matrix_quaternion(rot)], axis=1)
         v_lin = np.einsum("tji,tj->ti", rot, lin.velocity)  # R^T v_world
         # pinocchio's spatial acceleration: R^T x_ddot - omega x v_lin (base frame).
         a_lin = np.einsum("tji,tj->ti", rot, lin.acceleration) - np.cross(ang.velocity_base, v_lin)

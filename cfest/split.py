@@ -35,7 +35,6 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from scipy.optimize import nnls
 
 from cfest.split_kernel import pattern_forces
 
@@ -197,6 +196,8 @@ def friction_cone_split(
     Returns:
         (B, 3k) world-frame forces [N].
     """
+    from scipy.optimize import nnls  # here: only the qp split pays its import
+
     B, _, m = G.shape
     k = m // 3
     E = np.kron(np.eye(k), pyramid_edges(friction, n_edges))  # (3k, k n_edges)

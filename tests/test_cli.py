@@ -142,6 +142,22 @@ def fresh_python(code: str, **env: str | None) -> str:
     return done.stdout.strip()
 
 
+def test_estimate_leaves_scipy_stats_and_filterpy_unloaded() -> None:
+    """An estimate loads filterpy's process-noise module alone: not filterpy's package,
+    whose ``__init__`` brings scipy.stats, ndimage and optimize (0.9 s of a start)."""
+    sample = Path(__file__).parents[1] / "sample_logs" / "jog_1.0ms_realistic.mcap"
+    probe = (
+        "import sys, cfest\n"
+        f"robot = cfest.load_model(cfest.load_config({str(BIPED)!r}))\n"
+        f"result = cfest.run_estimate({str(sample)!r}, robot, cfest.EstimateOptions(references=False))\n"
+        "heavy = ('filterpy', 'scipy.stats', 'scipy.spatial', 'scipy.optimize', 'scipy.ndimage')\n"
+        "print(len(result.forces.stamp_ns), [m for m in heavy if m in sys.modules])"
+    )
+    count, loaded = fresh_python(probe).split(" ", 1)
+    assert int(count) > 5000
+    assert loaded == "[]"
+
+
 @pytest.mark.parametrize(("user_value", "expected"), [(None, "1"), ("2", "2")])
 def test_command_keeps_blas_to_one_thread_unless_told(user_value, expected) -> None:
     """The command's start limits OpenBLAS to one thread and keeps a count the user set;

@@ -9,7 +9,13 @@ import numpy as np
 import pytest
 from filterpy.kalman import rts_smoother
 
-from cfest.filtering import kinematic_model, smooth_pieces, smooth_shared, smooth_switching
+from cfest.filtering import (
+    kinematic_model,
+    process_noise,
+    smooth_pieces,
+    smooth_shared,
+    smooth_switching,
+)
 
 DT = 1e-3
 STEP = 2 * math.pi / 2**17
@@ -21,8 +27,9 @@ def _quantized_sines(t_samples: int, channels: int) -> np.ndarray:
     return np.round(np.stack(waves, axis=1) / STEP) * STEP
 
 
-def _filterpy(kf, x0: np.ndarray, P0: np.ndarray, z: np.ndarray):
+def _filterpy(model, x0: np.ndarray, P0: np.ndarray, z: np.ndarray):
     """Per-step filterpy filter and RTS smoother of one channel: (means, covs) x2."""
+    kf = model.filterpy()
     kf.x, kf.P = x0[:, None].copy(), P0.copy()
     xs, ps = [], []
     for zk in z:
@@ -95,6 +102,24 @@ def test_kinematic_model_is_exact_discretization():
     assert kf.Q[0, 0] == pytest.approx(4.0 * 0.01**5 / 20)
 
 
+@pytest.mark.parametrize("order", [2, 3, 4])
+@pytest.mark.parametrize("dt", [1e-3, 0.01, 0.3])
+def test_process_noise_is_filterpys(order, dt):
+    """The process noise is filterpy's Q_continuous_white_noise, bit for bit, and
+    the model's filterpy filter carries the same matrices."""
+    from filterpy.common import Q_continuous_white_noise
+
+    np.testing.assert_array_equal(
+        process_noise(order, dt, 7.0), Q_continuous_white_noise(order, dt, 7.0)
+    )
+    model = kinematic_model(order, dt, 3.0, 0.5)
+    model.P = np.diag(np.arange(1.0, order + 1))
+    kf = model.filterpy()
+    for name in ("F", "Q", "H", "R", "P"):
+        np.testing.assert_array_equal(getattr(kf, name), getattr(model, name))
+    assert kf.Q is not model.Q  # a copy: stepping the filter leaves the model as it was
+
+
 def test_short_signal_without_steady_state():
     """A signal shorter than the transient runs time-varying throughout and still matches."""
     z = _quantized_sines(30, 2)
@@ -133,7 +158,7 @@ def test_switching_equals_filterpy_with_missing_rows():
     """smooth_switching equals filterpy's update with only the available rows, then RTS."""
     rng = np.random.default_rng(1)
     t = 300
-    kf = kinematic_model(3, DT, 50.0, 0.01)
+    kf = kinematic_model(3, DT, 50.0, 0.01).filterpy()
     H = np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
     r = np.array([1e-4, 4e-4])
     z = rng.normal(size=(t, 2, 2))
@@ -205,7 +230,7 @@ def test_switching_equals_per_sample_recursion(order):
 
 def test_switching_rejects_mismatched_shapes():
     """smooth_switching names the expected and the found shapes when they disagree."""
-    kf = kinematic_model(3, DT, 50.0, 0.01)
+    kf = kinematic_model(3, DT, 50.0, 0.01).filterpy()
     H = np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
     z, available = np.zeros((10, 2, 2)), np.ones((10, 2), dtype=bool)
     with pytest.raises(ValueError, match=r"found .* x0 \(2, 2\)"):
