@@ -162,7 +162,7 @@ def _filterpy_discretization() -> ModuleType:
 
     ``import filterpy.common`` first runs filterpy's ``__init__``, which imports
     every filterpy module and, with them, scipy.stats, scipy.optimize and
-    scipy.ndimage: about 0.9 s, half of a command's start. The module that
+    scipy.ndimage: about 0.9 s of a command's start. The module that
     defines the process noise needs only numpy and scipy.linalg, so it is run
     from its file under a private name. A filterpy already imported, or laid
     out differently, is imported the usual way.
