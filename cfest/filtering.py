@@ -167,17 +167,17 @@ def _filterpy_discretization() -> ModuleType:
     from its file under a private name. A filterpy already imported, or laid
     out differently, is imported the usual way.
     """
-    name = "filterpy.common.discretization"
-    package = importlib.util.find_spec("filterpy") if name not in sys.modules else None
-    path = Path(package.origin).parent / "common" / "discretization.py" if package else None
-    if path is None or not path.is_file():
-        from filterpy.common import discretization
+    package = importlib.util.find_spec("filterpy")
+    if "filterpy.common.discretization" not in sys.modules and package and package.origin:
+        path = Path(package.origin).parent / "common" / "discretization.py"
+        if path.is_file():
+            spec = importlib.util.spec_from_file_location("cfest._filterpy_discretization", path)
+            module = importlib.util.module_from_spec(spec)
+            spec.loader.exec_module(module)
+            return module
+    from filterpy.common import discretization
 
-        return discretization
-    spec = importlib.util.spec_from_file_location("cfest._filterpy_discretization", path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return discretization
 
 
 def smooth_shared(

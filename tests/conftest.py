@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -35,6 +38,15 @@ MODEL_JOINTS = ("left_hip", "left_knee", "right_hip", "right_knee")
 # The log names its joints in another order, one of them by another name (joint_map).
 LOG_JOINTS = ("right_hip", "right_knee", "l_hip", "left_knee")
 JOINT_MAP = {"l_hip": "left_hip"}
+
+
+def fresh_python(code: str, **env: str | None) -> str:
+    """Run ``code`` in a new interpreter and return what it printed; ``env`` sets (a
+    string) or removes (None) environment variables."""
+    environ = {k: v for k, v in {**os.environ, **env}.items() if v is not None}
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=environ)
+    assert done.returncode == 0, done.stderr
+    return done.stdout.strip()
 
 
 def make_stream(

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import os
 import re
 import subprocess
 import sys
@@ -10,7 +9,7 @@ from pathlib import Path
 
 import pandas as pd
 import pytest
-from conftest import BIPED
+from conftest import BIPED, fresh_python
 
 from cfest.cli import main
 
@@ -131,15 +130,6 @@ def test_view_without_a_display_says_what_to_do(capsys, tmp_path: Path, monkeypa
     assert re.fullmatch(
         r"error: no display to open the viewer on; .*Rerun viewer 0\.41\.0\)\n", stderr
     )
-
-
-def fresh_python(code: str, **env: str | None) -> str:
-    """Run ``code`` in a new interpreter and return what it printed; ``env`` sets (a
-    string) or removes (None) environment variables."""
-    environ = {k: v for k, v in {**os.environ, **env}.items() if v is not None}
-    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=environ)
-    assert done.returncode == 0, done.stderr
-    return done.stdout.strip()
 
 
 def test_estimate_leaves_scipy_stats_and_filterpy_unloaded() -> None:

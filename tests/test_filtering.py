@@ -7,6 +7,7 @@ import math
 
 import numpy as np
 import pytest
+from conftest import fresh_python
 from filterpy.kalman import rts_smoother
 
 from cfest.filtering import (
@@ -118,6 +119,21 @@ def test_process_noise_is_filterpys(order, dt):
     for name in ("F", "Q", "H", "R", "P"):
         np.testing.assert_array_equal(getattr(kf, name), getattr(model, name))
     assert kf.Q is not model.Q  # a copy: stepping the filter leaves the model as it was
+
+
+def test_process_noise_runs_filterpys_module_without_its_package():
+    """In a fresh interpreter the process noise comes from filterpy's discretization
+    module run alone, equal bit for bit to filterpy's function imported afterwards."""
+    probe = (
+        "import sys, numpy as np\n"
+        "from cfest.filtering import _filterpy_discretization, process_noise\n"
+        "ours = [process_noise(k, dt, 7.0) for k in (2, 3, 4) for dt in (1e-3, 0.3)]\n"
+        "name, loaded = _filterpy_discretization().__name__, 'filterpy' in sys.modules\n"
+        "from filterpy.common import Q_continuous_white_noise as q\n"
+        "theirs = [q(k, dt, 7.0) for k in (2, 3, 4) for dt in (1e-3, 0.3)]\n"
+        "print(name, loaded, all(np.array_equal(a, b) for a, b in zip(ours, theirs)))"
+    )
+    assert fresh_python(probe) == "cfest._filterpy_discretization False True"
 
 
 def test_short_signal_without_steady_state():
