@@ -8,6 +8,7 @@ traceback reaching a user is a bug (set ``CFEST_DEBUG=1`` to see one).
 from __future__ import annotations
 
 import ctypes
+import gc
 import os
 import sys
 import warnings
@@ -45,6 +46,7 @@ def inspect(
     from cfest.config import load_config
     from cfest.logs import inspect_log, render_inspect
 
+    start_work()
     config = load_config(robot) if robot is not None else None
     render_inspect(inspect_log(log, config), out)
 
@@ -78,6 +80,7 @@ def simulate(
     if duration <= 0:
         raise UsageError(f"--duration must be > 0 s, found {duration}")
     _check_output(output, force)
+    start_work()
     with progress_reporter() as report:
         streams = run(
             speed=speed,
@@ -153,6 +156,7 @@ def estimate(
         salvage=salvage,  # type: ignore[arg-type]
         references=rrd is not None,  # the table and the MCAP show the estimate only
     )
+    start_work()
     with progress_reporter() as report:
         result = run_estimate(log, model, options, progress=report)
         write_table(output, result, overwrite=force)
@@ -204,6 +208,7 @@ def score(
             _check_output(path, force)
     paths = expand_logs(logs)
     gate([], fail_above or [])  # validates the rules before the work starts
+    start_work()
     with progress_reporter() as progress:
         batch = score_logs(paths, robot, methods, jobs, progress=progress)
     render_table(batch, out)
@@ -228,6 +233,7 @@ def view(recording: Annotated[Path, typer.Argument(help="A .rrd file written by 
     from cfest.errors import OutputError
     from cfest.recording import RERUN_VERSION, viewer_command
 
+    start_work()
     if not recording.is_file():
         raise UsageError(f"recording '{recording}' does not exist")
     if sys.platform.startswith("linux") and not (
@@ -289,6 +295,26 @@ def return_freed_memory() -> None:
         pass
 
 
+def quiet_start_up() -> None:
+    """Hold the garbage collector off while the command starts (`start_work` resumes it).
+
+    The start-up's imports (numba, pinocchio, pyarrow, typer) make some 10^5
+    objects that live as long as the process. The collector, run as they
+    appear, finds no garbage among them but costs 0.1-0.2 s of a command.
+    """
+    gc.disable()
+
+
+def start_work() -> None:
+    """Resume the garbage collector, without the objects made so far.
+
+    Those are frozen: later collections skip them, also in forked estimate
+    workers, whose pages they then stay shared with.
+    """
+    gc.freeze()
+    gc.enable()
+
+
 def one_blas_thread() -> None:
     """Keep OpenBLAS (numpy's, scipy's) to one thread, unless the user chose a count.
 
@@ -311,9 +337,15 @@ def main(argv: list[str] | None = None) -> int:
     """
     one_blas_thread()
     return_freed_memory()
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always", RuntimeWarning)
-        code = _run(argv)
+    collecting = gc.isenabled()
+    quiet_start_up()
+    try:
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always", RuntimeWarning)
+            code = _run(argv)
+    finally:  # as it was: `main` may run in-process (tests, scripts)
+        gc.unfreeze()
+        (gc.enable if collecting else gc.disable)()
     numeric = [w for w in caught if issubclass(w.category, RuntimeWarning)]
     for w in caught:
         if w not in numeric:

@@ -165,9 +165,10 @@ def _check_inputs(
         ("swing_acceleration", swing),
     )
     for name, value in named:
+        if np.isfinite(value).all():  # one flat pass; the rows are counted only when needed
+            continue
         bad = np.flatnonzero(~np.isfinite(value).all(axis=1))
-        if len(bad):
-            raise DataError(f"{name} is non-finite at {len(bad)} samples (first: index {bad[0]})")
+        raise DataError(f"{name} is non-finite at {len(bad)} samples (first: index {bad[0]})")
     return contact.astype(bool)
 
 
@@ -264,18 +265,21 @@ def _solve_into(
     for start in range(rows.start, rows.stop, CHUNK):
         sl = slice(start, min(start + CHUNK, rows.stop))
         stance = job.contact[sl].any(axis=1)
+        _put_flight(out, sl)  # the whole chunk; stance samples are overwritten below
         flight = np.flatnonzero(~stance)
-        if len(flight):  # no contact: no forces, and b only for the diagnostics
-            b = None if job.stance_only else _flight_b(job, sl.start + flight, pool)
-            _put_flight(out, sl, flight, b)
+        if len(flight) and not job.stance_only:  # no contact: b only for the diagnostics
+            b = _flight_b(job, sl.start + flight, pool)
+            out.generalized_force[sl][flight] = b
+            out.residual[sl][flight] = np.linalg.norm(b, axis=1)
         picked = np.flatnonzero(stance)
         if len(picked):
-            idx = np.arange(sl.start, sl.stop)[picked]
-            q, v, a_base = state.q[idx], state.v[idx], state.a[idx, :n]
-            contact = job.contact[idx]
+            idx = sl.start + picked
+            q, v = state.q.take(idx, axis=0), state.v.take(idx, axis=0)
+            a_base = state.a.take(idx, axis=0)[:, :n]
+            contact = job.contact.take(idx, axis=0)
             kin = contact_kinematics(robot, q, v, data, dynamics=bodies)
             a_star, problems = constraint_consistent_acceleration(
-                robot, kin, a_base, job.swing[idx], contact
+                robot, kin, a_base, job.swing.take(idx, axis=0), contact
             )
             if kin.base_terms is not None:  # Zhang et al., eq. (25), from the same tree walk
                 tau_b = base_rows(*kin.base_terms, a_star)
@@ -295,13 +299,14 @@ def _flight_b(job: _Job, rows: np.ndarray, pool: Any) -> np.ndarray:
     return rnea_batch(robot, state.q[rows], state.v[rows], a, pool)[:, :n]
 
 
-def _put_flight(out: ContactSolution, target: slice, flight: np.ndarray, b) -> None:
-    """Flight samples: zero forces, the whole wrench observable (it is 0), b where given."""
+def _put_flight(out: ContactSolution, target: slice) -> None:
+    """Samples `target` as in flight: zero forces, the whole wrench observable (it is 0),
+    no diagnostics (NaN)."""
     for name in ("force", "split_force", "total_force", "total_moment", "observable"):
-        getattr(out, name)[target][flight] = 0
-    out.total_observable[target][flight] = True
-    out.generalized_force[target][flight] = np.nan if b is None else b
-    out.residual[target][flight] = np.nan if b is None else np.linalg.norm(b, axis=1)
+        getattr(out, name)[target] = 0
+    out.total_observable[target] = True
+    out.generalized_force[target] = np.nan
+    out.residual[target] = np.nan
 
 
 def empty_solution(

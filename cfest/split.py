@@ -226,6 +226,15 @@ class ContactSolution:
     generalized_force: np.ndarray  # (B, n_rows) b
 
 
+def _sum_contacts(per_contact: np.ndarray) -> np.ndarray:
+    """(B, 3) sum over the contacts of (B, C, 3), contact by contact in order: numpy's
+    reduction over the short middle axis is five times slower."""
+    total = per_contact[:, 0].copy()
+    for c in range(1, per_contact.shape[1]):
+        total += per_contact[:, c]
+    return total
+
+
 def _wrench_map(points: np.ndarray, origin: np.ndarray) -> np.ndarray:
     """(6, 3k) map from stacked forces to [total force; moment about origin]."""
     r = points - origin
@@ -277,12 +286,13 @@ def solve_contacts(
             f[~obs] = friction_cone_split(G[~obs], b[idx][~obs], friction)
         split_force[np.ix_(idx, st)] = f.reshape(-1, k, 3)
         total_obs[idx] = _total_observable(G[0], _wrench_map(points[idx[0], st], origin[idx[0]]))
+    moment = np.cross(points - origin[:, None], force)
     return ContactSolution(
         force=force,
         observable=observable,
         split_force=split_force,
-        total_force=force.sum(axis=1),
-        total_moment=np.cross(points - origin[:, None], force).sum(axis=1),
+        total_force=_sum_contacts(force),
+        total_moment=_sum_contacts(moment),
         total_observable=total_obs,
         residual=residual,
         generalized_force=b,

@@ -66,6 +66,36 @@ def test_inspect_lists_topics_and_mapping(capsys, biped_jog_log: Path) -> None:
     assert "missing" not in stdout
 
 
+@pytest.mark.parametrize("collecting", [True, False])
+def test_command_works_with_the_collector_on_and_leaves_it_as_found(
+    capsys, biped_jog_log: Path, monkeypatch, collecting: bool
+) -> None:
+    """The garbage collector is off while a command starts, on (start-up objects frozen)
+    for its work, and as the caller had it once `main` returns."""
+    import gc
+
+    import cfest.logs
+
+    during = []
+    inspect_log = cfest.logs.inspect_log
+
+    def spy(*args, **kwargs):
+        during.append((gc.isenabled(), gc.get_freeze_count()))
+        return inspect_log(*args, **kwargs)
+
+    monkeypatch.setattr(cfest.logs, "inspect_log", spy)
+    if not collecting:
+        gc.disable()
+    try:
+        code, _, stderr = run(capsys, "inspect", biped_jog_log)
+        after = (gc.isenabled(), gc.get_freeze_count())
+    finally:
+        gc.enable()
+    assert code == 0, stderr
+    assert len(during) == 1 and during[0][0] and during[0][1] > 10_000
+    assert after == (collecting, 0)
+
+
 @pytest.mark.parametrize(
     ("args", "code", "message"),
     [
