@@ -337,14 +337,15 @@ def main(argv: list[str] | None = None) -> int:
     """
     one_blas_thread()
     return_freed_memory()
-    collecting = gc.isenabled()
+    collecting, frozen = gc.isenabled(), gc.get_freeze_count()
     quiet_start_up()
     try:
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always", RuntimeWarning)
             code = _run(argv)
     finally:  # as it was: `main` may run in-process (tests, scripts)
-        gc.unfreeze()
+        if not frozen:
+            gc.unfreeze()
         (gc.enable if collecting else gc.disable)()
     numeric = [w for w in caught if issubclass(w.category, RuntimeWarning)]
     for w in caught:
