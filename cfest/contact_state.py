@@ -183,15 +183,25 @@ def refine_contact(
         min_on_s=min_on_s,
         min_off_s=min_off_s,
     )
-    out = np.zeros_like(initial)
-    for c in range(initial.shape[1]):
-        starts, stops, vals = _runs(initial[:, c])
-        for s, e in zip(starts[vals], stops[vals], strict=True):
-            on = force_state[s:e, c]
-            if on.any():
-                first = int(np.argmax(on))
-                length = int(np.argmin(on[first:])) if not on[first:].all() else e - s - first
-                out[s + first : s + first + length, c] = True
+    return _first_runs_within(force_state & initial, initial)
+
+
+def _first_runs_within(inner: np.ndarray, outer: np.ndarray) -> np.ndarray:
+    """(T, C) bool: in each run of `outer`, the first run of `inner` (which lies inside `outer`).
+
+    A run of `inner` cannot span two runs of `outer`, since these are apart; so
+    a run of `inner` is kept when no earlier one began in the same `outer` run.
+    """
+    before = np.zeros((1, inner.shape[1]), dtype=bool)
+    inner_starts = inner & ~np.concatenate([before, inner[:-1]])
+    outer_run = np.cumsum(outer & ~np.concatenate([before, outer[:-1]]), axis=0)
+    out = np.zeros_like(inner)
+    for c in range(inner.shape[1]):
+        at = np.flatnonzero(inner_starts[:, c])  # where each run of `inner` begins
+        first = np.ones(len(at), dtype=bool)
+        first[1:] = np.diff(outer_run[at, c]) > 0  # no earlier run in this `outer` run
+        run = np.cumsum(inner_starts[:, c]) - 1  # the run of `inner` each sample is in
+        out[:, c] = inner[:, c] & first[np.maximum(run, 0)] if len(at) else False
     return out
 
 
@@ -263,7 +273,9 @@ def touchdown_windows(contact: np.ndarray, stamp_ns: np.ndarray, window_s: float
         onsets = np.flatnonzero(contact[1:, c] & ~contact[:-1, c]) + 1
         if len(onsets) == 0:
             continue
-        last = np.searchsorted(onsets, np.arange(len(t)), side="right") - 1
+        last = np.full(len(t), -1)  # each sample's latest onset so far (its index in `onsets`)
+        last[onsets] = np.arange(len(onsets))
+        np.maximum.accumulate(last, out=last)
         since = t - t[onsets[np.maximum(last, 0)]]
         out[:, c] = contact[:, c] & (last >= 0) & (since < window_ns)
     return out

@@ -135,6 +135,44 @@ def test_refine_contact_never_adds_stance() -> None:
     assert not np.any(refined & ~candidate)
 
 
+def _first_runs_by_loop(inner: np.ndarray, outer: np.ndarray) -> np.ndarray:
+    """The first run of `inner` in each run of `outer`, found run by run."""
+    out = np.zeros_like(outer)
+    for c in range(outer.shape[1]):
+        col = np.concatenate([[False], outer[:, c], [False]]).astype(np.int8)
+        edges = np.flatnonzero(np.diff(col))
+        for s, e in zip(edges[::2], edges[1::2], strict=True):
+            on = inner[s:e, c]
+            if on.any():
+                first = int(np.argmax(on))
+                length = int(np.argmin(on[first:])) if not on[first:].all() else e - s - first
+                out[s + first : s + first + length, c] = True
+    return out
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_refine_keeps_the_first_loaded_run_of_each_stance(seed: int) -> None:
+    """The vectorized pick equals the run-by-run definition on random runs of both states,
+    runs touching either end of the log included."""
+    from cfest.contact_state import _first_runs_within
+
+    rng = np.random.default_rng(seed)
+
+    def runs(t: int, c: int, mean: float) -> np.ndarray:
+        """(t, c) alternating runs of random length (mean `mean`), each column's first at random."""
+        cols = []
+        for _ in range(c):
+            values = (np.arange(t) + rng.integers(2)) % 2 == 1
+            cols.append(np.repeat(values, rng.geometric(1.0 / mean, size=t))[:t])
+        return np.stack(cols, axis=1)
+
+    outer = runs(3000, 3, 40.0)
+    inner = runs(3000, 3, 7.0) & outer
+    got = _first_runs_within(inner, outer)
+    np.testing.assert_array_equal(got, _first_runs_by_loop(inner, outer))
+    assert got.sum() > 100 and got.sum() < inner.sum()  # both kept and dropped runs occur
+
+
 def test_contact_from_kinematics_synthetic() -> None:
     """A point near the ground and still is in stance; lifted or sliding fast it is not."""
     t = 100
