@@ -1,8 +1,9 @@
 """Rotation matrices and quaternions (``x y z w``, pinocchio's order), for arrays of them.
 
-The three conversions an estimate needs, in numpy: scipy's `Rotation` gives
-the same results (the tests compare them), but importing ``scipy.spatial``
-costs a command about 0.2 s, more than these take on a 10-minute log.
+The three conversions an estimate needs, and the cross-product matrix, in numpy:
+scipy's `Rotation` gives the same results (the tests compare them), but
+importing ``scipy.spatial`` costs a command about 0.2 s, more than these take
+on a 10-minute log.
 """
 
 from __future__ import annotations
@@ -70,6 +71,10 @@ def rotation_onto_z(direction: np.ndarray) -> np.ndarray:
     s, c = float(np.linalg.norm(axis)), float(u[2])
     if s < 1e-12:
         return np.eye(3) if c > 0 else np.diag([-1.0, 1.0, -1.0])
-    axis /= s
-    cross = np.array([[0.0, -axis[2], axis[1]], [axis[2], 0.0, -axis[0]], [-axis[1], axis[0], 0.0]])
+    cross = skew(axis / s)
     return np.eye(3) + s * cross + (1.0 - c) * cross @ cross
+
+
+def skew(x: np.ndarray) -> np.ndarray:
+    """(3, 3) ``[x]×``, the matrix of ``y ↦ x × y``."""
+    return np.array([[0.0, -x[2], x[1]], [x[2], 0.0, -x[0]], [-x[1], x[0], 0.0]])

@@ -36,6 +36,7 @@ from typing import Any
 
 import numpy as np
 
+from cfest.rotations import skew
 from cfest.split_kernel import pattern_forces
 
 SPLITS = ("min_norm", "qp")
@@ -238,11 +239,7 @@ def _sum_contacts(per_contact: np.ndarray) -> np.ndarray:
 def _wrench_map(points: np.ndarray, origin: np.ndarray) -> np.ndarray:
     """(6, 3k) map from stacked forces to [total force; moment about origin]."""
     r = points - origin
-    return np.vstack([np.tile(np.eye(3), len(r)), np.hstack([_skew(x) for x in r])])
-
-
-def _skew(x: np.ndarray) -> np.ndarray:
-    return np.array([[0.0, -x[2], x[1]], [x[2], 0.0, -x[0]], [-x[1], x[0], 0.0]])
+    return np.vstack([np.tile(np.eye(3), len(r)), np.hstack([skew(x) for x in r])])
 
 
 def _total_observable(G0: np.ndarray, A0: np.ndarray) -> np.ndarray:

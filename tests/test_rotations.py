@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from cfest.rotations import matrix_quaternion, quaternion_matrix, rotation_onto_z
+from cfest.rotations import matrix_quaternion, quaternion_matrix, rotation_onto_z, skew
 
 RNG = np.random.default_rng(7)
 QUATERNIONS = RNG.normal(size=(2000, 4)) * RNG.uniform(0.2, 3.0, size=(2000, 1))
@@ -45,3 +45,9 @@ def test_rotation_onto_z_equals_scipy_align_vectors(direction):
     up = np.asarray(direction) / np.linalg.norm(direction)
     np.testing.assert_allclose(ours @ up, [0.0, 0.0, 1.0], atol=1e-12)
     np.testing.assert_allclose(ours @ ours.T, np.eye(3), atol=1e-15)
+
+
+def test_skew_is_the_cross_product():
+    x, y = RNG.normal(size=(2, 3))
+    np.testing.assert_allclose(skew(x) @ y, np.cross(x, y), atol=1e-15)
+    np.testing.assert_array_equal(skew(x), -skew(x).T)
