@@ -9,11 +9,14 @@ from __future__ import annotations
 
 import ctypes
 import gc
+import importlib.abc
+import importlib.machinery
+import importlib.util
 import os
 import sys
 import warnings
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 import typer
 from rich.console import Console
@@ -328,6 +331,29 @@ def one_blas_thread() -> None:
         os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 
+class DeferredImports(importlib.abc.MetaPathFinder):
+    """Import numpy.f2py and numpy.testing when first used, not when merely listed.
+
+    scipy, which numba's BLAS check and filterpy's models import, copies
+    numpy's namespace by getting every public name, and so imports numpy's
+    Fortran wrapper generator and test tools (with unittest): about 0.1 s of
+    every command, for modules no command uses. While this finder is on
+    `sys.meta_path`, those two are made as lazy modules
+    (`importlib.util.LazyLoader`): listed, they stay empty; their first
+    attribute access runs them as usual.
+    """
+
+    NAMES = frozenset({"numpy.f2py", "numpy.testing"})
+
+    def find_spec(self, name: str, path: Any, target: Any = None) -> Any:
+        if name not in self.NAMES:
+            return None
+        spec = importlib.machinery.PathFinder.find_spec(name, path)
+        if spec is not None and spec.loader is not None:
+            spec.loader = importlib.util.LazyLoader(spec.loader)
+        return spec
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run the command line; returns the exit code.
 
@@ -339,11 +365,14 @@ def main(argv: list[str] | None = None) -> int:
     return_freed_memory()
     collecting, frozen = gc.isenabled(), gc.get_freeze_count()
     quiet_start_up()
+    deferred = DeferredImports()
+    sys.meta_path.insert(0, deferred)
     try:
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always", RuntimeWarning)
             code = _run(argv)
     finally:  # as it was: `main` may run in-process (tests, scripts)
+        sys.meta_path.remove(deferred)
         if not frozen:
             gc.unfreeze()
         (gc.enable if collecting else gc.disable)()

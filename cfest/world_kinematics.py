@@ -253,7 +253,7 @@ def _kernel(
     ov = np.zeros((n, 6))
     oa = np.zeros((n, 6))
     column = np.empty(6)
-    IC, W, y = np.zeros((n, 6, 6)), np.zeros((n, 6)), np.empty(6)  # scratch of `_base_terms`
+    IC, W, y = np.zeros((n, 10)), np.zeros((n, 6)), np.empty(6)  # scratch of `_base_terms`
     A = np.empty((3, 3))
     M = np.empty((3, 3))
     w = np.empty(3)
@@ -362,14 +362,16 @@ def _base_terms(k, parent, kind, idx_v, R, p, ov, oa, Jk, bodies, h, M, IC, W, y
 
     In world axes at the origin, each body with mass (joint j, mass m, centre
     of mass c, inertia I_c) has its centre at ``x = p_j + R_j c`` and the
-    spatial inertia ``[[m, −m[x]×], [m[x]×, R I_c Rᵀ − m[x]×[x]×]]``; summed over
-    each joint's subtree these are the composite inertias, and
+    spatial inertia ``[[m, −m[x]×], [m[x]×, Ī]]``, ``Ī = R I_c Rᵀ + m (|x|² 1 − x xᵀ)``:
+    ten numbers, the mass, the first moment ``m x`` and the symmetric ``Ī``,
+    which add up over each joint's subtree to its composite inertia. Then
     ``M[r, c] = J_rᵀ I^C J_c`` with I^C that of the deeper of the two
-    coordinates' joints (CRBA). ``h`` is RNEA at zero joint acceleration: each
-    body's wrench ``[F; τ_O]``, ``F = m (ẍ − g)``, ``τ_O = R (I_c α_b + ω_b × I_c
-    ω_b) + x × F``, from its bias acceleration ``oa_j``, summed over the subtree
-    of row r's joint and projected on ``J_r``. `IC` (N, 6, 6), `W` (N, 6) and `y`
-    (6,) are scratch.
+    coordinates' joints (CRBA), where ``I^C [v; w] = [m v + w × mx; mx × v + Ī w]``.
+    ``h`` is RNEA at zero joint acceleration: each body's wrench ``[F; τ_O]``,
+    ``F = m (ẍ − g)``, ``τ_O = R (I_c α_b + ω_b × I_c ω_b) + x × F``, from its bias
+    acceleration ``oa_j``, summed over the subtree of row r's joint and projected
+    on ``J_r``. `IC` (N, 10: m, mx, Ī xx yy zz xy xz yz), `W` (N, 6) and `y` (6,)
+    are scratch.
     """
     joint, mass, com, inertia, deeper, gravity = bodies
     n, nv, n_joints = h.shape[1], M.shape[2], len(parent)
@@ -381,25 +383,29 @@ def _base_terms(k, parent, kind, idx_v, R, p, ov, oa, Jk, bodies, h, M, IC, W, y
         x1 = p[j, 1] + R[j, 1, 0] * com[b, 0] + R[j, 1, 1] * com[b, 1] + R[j, 1, 2] * com[b, 2]
         x2 = p[j, 2] + R[j, 2, 0] * com[b, 0] + R[j, 2, 1] * com[b, 1] + R[j, 2, 2] * com[b, 2]
         I = inertia[b]
-        # the spatial inertia at the origin, into joint j's composite
-        for r in range(3):
-            for c in range(3):
-                s = 0.0
-                for u in range(3):
-                    s += R[j, r, u] * (
-                        I[u, 0] * R[j, c, 0] + I[u, 1] * R[j, c, 1] + I[u, 2] * R[j, c, 2]
-                    )
-                IC[j, 3 + r, 3 + c] += s
-        xx = x0 * x0 + x1 * x1 + x2 * x2
-        X = ((0.0, -x2, x1), (x2, 0.0, -x0), (-x1, x0, 0.0))  # [x]×
-        xv = (x0, x1, x2)
-        for r in range(3):
-            IC[j, r, r] += m
-            IC[j, 3 + r, 3 + r] += m * xx
-            for c in range(3):
-                IC[j, 3 + r, 3 + c] -= m * xv[r] * xv[c]
-                IC[j, r, 3 + c] -= m * X[r][c]
-                IC[j, 3 + r, c] += m * X[r][c]
+        # T = I_c Rᵀ, then the six entries of R T = R I_c Rᵀ
+        t00 = I[0, 0] * R[j, 0, 0] + I[0, 1] * R[j, 0, 1] + I[0, 2] * R[j, 0, 2]
+        t01 = I[0, 0] * R[j, 1, 0] + I[0, 1] * R[j, 1, 1] + I[0, 2] * R[j, 1, 2]
+        t02 = I[0, 0] * R[j, 2, 0] + I[0, 1] * R[j, 2, 1] + I[0, 2] * R[j, 2, 2]
+        t10 = I[1, 0] * R[j, 0, 0] + I[1, 1] * R[j, 0, 1] + I[1, 2] * R[j, 0, 2]
+        t11 = I[1, 0] * R[j, 1, 0] + I[1, 1] * R[j, 1, 1] + I[1, 2] * R[j, 1, 2]
+        t12 = I[1, 0] * R[j, 2, 0] + I[1, 1] * R[j, 2, 1] + I[1, 2] * R[j, 2, 2]
+        t20 = I[2, 0] * R[j, 0, 0] + I[2, 1] * R[j, 0, 1] + I[2, 2] * R[j, 0, 2]
+        t21 = I[2, 0] * R[j, 1, 0] + I[2, 1] * R[j, 1, 1] + I[2, 2] * R[j, 1, 2]
+        t22 = I[2, 0] * R[j, 2, 0] + I[2, 1] * R[j, 2, 1] + I[2, 2] * R[j, 2, 2]
+        mx0, mx1, mx2 = m * x0, m * x1, m * x2
+        xx = mx0 * x0 + mx1 * x1 + mx2 * x2  # m |x|²
+        c = IC[j]
+        c[0] += m
+        c[1] += mx0
+        c[2] += mx1
+        c[3] += mx2
+        c[4] += R[j, 0, 0] * t00 + R[j, 0, 1] * t10 + R[j, 0, 2] * t20 + xx - mx0 * x0
+        c[5] += R[j, 1, 0] * t01 + R[j, 1, 1] * t11 + R[j, 1, 2] * t21 + xx - mx1 * x1
+        c[6] += R[j, 2, 0] * t02 + R[j, 2, 1] * t12 + R[j, 2, 2] * t22 + xx - mx2 * x2
+        c[7] += R[j, 0, 0] * t01 + R[j, 0, 1] * t11 + R[j, 0, 2] * t21 - mx0 * x1
+        c[8] += R[j, 0, 0] * t02 + R[j, 0, 1] * t12 + R[j, 0, 2] * t22 - mx0 * x2
+        c[9] += R[j, 1, 0] * t02 + R[j, 1, 1] * t12 + R[j, 1, 2] * t22 - mx1 * x2
         # the wrench of its motion at zero joint acceleration
         w0, w1, w2 = ov[j, 3], ov[j, 4], ov[j, 5]
         e0, e1, e2 = oa[j, 3], oa[j, 4], oa[j, 5]
@@ -432,8 +438,8 @@ def _base_terms(k, parent, kind, idx_v, R, p, ov, oa, Jk, bodies, h, M, IC, W, y
         if lam > 0:
             for r in range(6):
                 W[lam, r] += W[i, r]
-                for c in range(6):
-                    IC[lam, r, c] += IC[i, r, c]
+            for r in range(10):
+                IC[lam, r] += IC[i, r]
     for r in range(n):
         jr = deeper[r, r]  # row r's own joint
         acc = 0.0
@@ -447,16 +453,26 @@ def _base_terms(k, parent, kind, idx_v, R, p, ov, oa, Jk, bodies, h, M, IC, W, y
             if d <= 0:
                 continue
             if d != last:  # y = I^C_d J_c
-                for u in range(6):
-                    acc = 0.0
-                    for w in range(6):
-                        acc += IC[d, u, w] * Jk[w, c]
-                    y[u] = acc
+                _inertia_times(IC[d], Jk[:, c], y)
                 last = d
             acc = 0.0
             for u in range(6):
                 acc += Jk[u, r] * y[u]
             M[k, r, c] = acc
+
+
+@njit(cache=True, inline="always")
+def _inertia_times(ic, s, out):
+    """``[m v + w × mx; mx × v + Ī w]``: the composite inertia `ic` (10,) times the motion
+    `s` = [v; w] (6,)."""
+    m, h0, h1, h2 = ic[0], ic[1], ic[2], ic[3]
+    v0, v1, v2, w0, w1, w2 = s[0], s[1], s[2], s[3], s[4], s[5]
+    out[0] = m * v0 + w1 * h2 - w2 * h1
+    out[1] = m * v1 + w2 * h0 - w0 * h2
+    out[2] = m * v2 + w0 * h1 - w1 * h0
+    out[3] = h1 * v2 - h2 * v1 + ic[4] * w0 + ic[7] * w1 + ic[8] * w2
+    out[4] = h2 * v0 - h0 * v2 + ic[7] * w0 + ic[5] * w1 + ic[9] * w2
+    out[5] = h0 * v1 - h1 * v0 + ic[8] * w0 + ic[9] * w1 + ic[6] * w2
 
 
 @njit(cache=True, inline="always")

@@ -178,6 +178,25 @@ def test_estimate_leaves_scipy_stats_and_filterpy_unloaded() -> None:
     assert loaded == "[]"
 
 
+def test_command_defers_numpy_modules_it_only_lists(tmp_path: Path) -> None:
+    """An estimate leaves numpy.f2py and numpy.testing unrun (scipy only lists them) and
+    unittest unloaded; they work when used, and `main` takes its finder off again."""
+    sample = Path(__file__).parents[1] / "sample_logs" / "jog_1.0ms_realistic.mcap"
+    out = tmp_path / "f.parquet"
+    probe = (
+        "import sys\n"
+        "from cfest.cli import main, DeferredImports\n"
+        f"code = main(['estimate', {str(sample)!r}, '--robot', {str(BIPED)!r}, '-o', {str(out)!r}])\n"
+        "import numpy\n"
+        "lazy = [type(sys.modules[m]).__name__ for m in sorted(DeferredImports.NAMES)]\n"
+        "unittest = 'unittest' in sys.modules\n"
+        "works = callable(numpy.testing.assert_allclose) and numpy.f2py.__name__ == 'numpy.f2py'\n"
+        "finders = any(isinstance(f, DeferredImports) for f in sys.meta_path)\n"
+        "print(code, lazy, unittest, works, 'unittest' in sys.modules, finders)"
+    )
+    assert fresh_python(probe).splitlines()[-1] == "0 ['_LazyModule', '_LazyModule'] False True True False"
+
+
 @pytest.mark.parametrize(("user_value", "expected"), [(None, "1"), ("2", "2")])
 def test_command_keeps_blas_to_one_thread_unless_told(user_value, expected) -> None:
     """The command's start limits OpenBLAS to one thread and keeps a count the user set;
