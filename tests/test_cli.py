@@ -194,7 +194,10 @@ def test_command_defers_numpy_modules_it_only_lists(tmp_path: Path) -> None:
         "finders = any(isinstance(f, DeferredImports) for f in sys.meta_path)\n"
         "print(code, lazy, unittest, works, 'unittest' in sys.modules, finders)"
     )
-    assert fresh_python(probe).splitlines()[-1] == "0 ['_LazyModule', '_LazyModule'] False True True False"
+    assert (
+        fresh_python(probe).splitlines()[-1]
+        == "0 ['_LazyModule', '_LazyModule'] False True True False"
+    )
 
 
 @pytest.mark.parametrize(("user_value", "expected"), [(None, "1"), ("2", "2")])
