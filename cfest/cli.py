@@ -349,7 +349,7 @@ class DeferredImports(importlib.abc.MetaPathFinder):
         if name not in self.NAMES:
             return None
         spec = importlib.machinery.PathFinder.find_spec(name, path)
-        if spec is not None and spec.loader is not None:
+        if spec is not None and hasattr(spec.loader, "exec_module"):  # as LazyLoader needs
             spec.loader = importlib.util.LazyLoader(spec.loader)
         return spec
 
