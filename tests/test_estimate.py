@@ -15,6 +15,7 @@ from cfest.estimate import contact_space_terms, estimate_forces, joint_partition
 from cfest.model import RobotModel, contact_point_kinematics, load_model
 from cfest.oracle import constrained_dynamics, estimate_forces_dense
 from cfest.references import measured_acceleration, reference_acceleration
+from cfest.rotations import skew
 from cfest.signals import SignalSet
 from cfest.split import friction_cone_split, least_squares_forces, pyramid_edges
 from cfest.state import RobotState
@@ -318,10 +319,6 @@ def test_least_squares_fallback_on_degenerate_samples() -> None:
         np.testing.assert_allclose(f[k], np.linalg.pinv(G[k]) @ b[k], atol=1e-9)
 
 
-def _skew(x: np.ndarray) -> np.ndarray:
-    return np.array([[0.0, -x[2], x[1]], [x[2], 0.0, -x[0]], [-x[1], x[0], 0.0]])
-
-
 @pytest.mark.parametrize("form", ["column", "row", "planar_row", "squeeze"])
 def test_least_squares_forms_equal_pinv(form: str) -> None:
     """Each full-rank form the solver picks gives pinv(G) b and the observability of its
@@ -338,9 +335,7 @@ def test_least_squares_forms_equal_pinv(form: str) -> None:
         G[B // 2, 0, 1] = 1.0  # one sample sees a y force after all: it falls back
     else:  # two point contacts on a 6-DoF base: the squeeze between them is unseen
         points = rng.standard_normal((B, 2, 3))
-        G = np.array(
-            [np.block([[np.eye(3), np.eye(3)], [_skew(p[0]), _skew(p[1])]]) for p in points]
-        )
+        G = np.array([np.block([[np.eye(3), np.eye(3)], [skew(p[0]), skew(p[1])]]) for p in points])
         want_obs = False
     b = rng.standard_normal((B, G.shape[1]))
     f, obs = least_squares_forces(G, b, points)
