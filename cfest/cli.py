@@ -22,6 +22,7 @@ import typer
 from rich.console import Console
 
 from cfest.errors import CfestError, UsageError
+from cfest.terminal import say
 
 app = typer.Typer(
     name="cfest",
@@ -95,7 +96,7 @@ def simulate(
             progress=lambda f: report("simulate", f),
         )
     write_log(output, streams, overwrite=force)
-    out.print(f"wrote {output} ({duration:g} s, {len(streams)} topics)", highlight=False)
+    say(out, f"wrote {output} ({duration:g} s, {len(streams)} topics)")
 
 
 @app.command()
@@ -171,9 +172,9 @@ def estimate(
             write_recording(rrd, result, spawn=spawn)
     err = Console(stderr=True)
     for note in result.notes:
-        err.print(f"note: {note}", highlight=False, markup=False, soft_wrap=True)
+        say(err, f"note: {note}")
     written = ", ".join(str(p) for p in (output, mcap, rrd) if p is not None)
-    out.print(f"wrote {written} ({len(result.forces)} samples)", highlight=False)
+    say(out, f"wrote {written} ({len(result.forces)} samples)")
 
 
 @app.command()
@@ -223,7 +224,7 @@ def score(
         write_markdown(batch, report)
     violated = gate(batch, fail_above or [])
     for rule in violated:
-        Console(stderr=True).print(f"error: gate failed: {rule}", highlight=False)
+        say(Console(stderr=True), f"error: gate failed: {rule}")
     if violated or batch.failed:
         raise typer.Exit(1)
 

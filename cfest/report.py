@@ -339,15 +339,19 @@ def render_table(batch: BatchScore, console: Console) -> None:
     from rich.markup import escape
     from rich.table import Table
 
+    from cfest.terminal import print_table
+
     table = Table(title=f"{batch.robot}: contact force accuracy", caption=_LEGEND)
-    table.add_column("log")
+    table.add_column("log", overflow="fold")  # a narrow terminal wraps a long path, never cuts it
     table.add_column("method")
     for title, _ in _COLUMNS:
         table.add_column(title, justify="right")
     for label, method, cells in summary_rows(batch):
-        table.add_row(label.replace("**", ""), method, *cells)
-    console.print(table)
-    for e in batch.failed:
+        table.add_row(escape(label.replace("**", "")), method, *cells)  # a path may hold "[s]"
+    print_table(console, table)
+    for e in batch.failed:  # one line each, however long: the terminal wraps it, a pipe keeps it
         console.print(
-            f"[red]failed[/red] {escape(f'{e.path} ({e.method}): {e.error}')}", highlight=False
+            f"[red]failed[/red] {escape(f'{e.path} ({e.method}): {e.error}')}",
+            highlight=False,
+            soft_wrap=True,
         )

@@ -23,16 +23,17 @@ def run(capsys: pytest.CaptureFixture[str], *args: str) -> tuple[int, str, str]:
 def test_estimate_writes_table_mcap_and_recording(
     capsys, biped_jog_log: Path, tmp_path: Path
 ) -> None:
-    """`cfest estimate` writes every requested output, says so, and stays quiet on stderr when piped."""
-    out = tmp_path / "est.parquet"
+    """`cfest estimate` writes every requested output, says so on one line (paths as given,
+    "[s]" not taken for markup), and stays quiet on stderr when piped."""
+    out, mcap, rrd = tmp_path / "est[s].parquet", tmp_path / "est.mcap", tmp_path / "est.rrd"
     code, stdout, stderr = run(
-        capsys, "estimate", biped_jog_log, "--robot", BIPED, "-o", out,
-        "--mcap", tmp_path / "est.mcap", "--rrd", tmp_path / "est.rrd",
+        capsys, "estimate", biped_jog_log, "--robot", BIPED, "-o", out, "--mcap", mcap, "--rrd", rrd
     )  # fmt: skip
     assert code == 0, stderr
-    assert "wrote" in stdout and "est.parquet" in stdout
+    samples = len(pd.read_parquet(out))
+    assert stdout == f"wrote {out}, {mcap}, {rrd} ({samples} samples)\n"
     assert stderr == ""
-    assert len(pd.read_parquet(out)) > 2900
+    assert samples > 2900
     assert (tmp_path / "est.mcap").stat().st_size > 10_000
     assert (tmp_path / "est.rrd").stat().st_size > 10_000
 

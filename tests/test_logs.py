@@ -412,10 +412,14 @@ def test_inspect(written: dict[str, Path], tmp_path: Path) -> None:
         assert missing == ["/imu/missing"]
         assert report.joints_missing == ("ankle",) and report.joints_extra == ()
         assert sorted(report.joints_found) == sorted(MODEL_JOINTS)
-    console = Console(file=io.StringIO(), width=160, record=True)
+    console = Console(file=io.StringIO(), width=60, record=True)  # a pipe, not a terminal
     render_inspect(report, console)
     out = console.export_text()
     assert "/joint_states" in out and "missing" in out and "ankle" in out
+    assert "largest gap [s]" in out  # not taken for rich's strike-through markup
+    rows = [line for line in out.splitlines() if "/joint_states" in line]
+    assert rows and "sensor_msgs/msg/JointState" in rows[0]
+    assert max(len(line) for line in out.splitlines()) > 60  # off a terminal, rows do not wrap
 
 
 def test_log_names_are_kept(written: dict[str, Path]) -> None:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import io
 import json
 import math
 from dataclasses import replace
@@ -237,6 +238,25 @@ def test_render_table(batch: BatchScore) -> None:
         assert word in text
 
 
+def test_render_table_off_a_terminal_keeps_each_row_on_one_line(robot: RobotModel) -> None:
+    """Piped (here: a file 80 columns wide), the table keeps long paths whole, one row a
+    line, and a name holding "[s]" as it is, not as rich markup."""
+    path = "lab/2026-12-20/treadmill_trials_with_the_new_feet/jog[s]_0001.mcap"
+    result = make_result(robot, sensor_pattern(), path=path)
+    entry = LogEntry(result.path, "paper", score=score_estimate(result))
+    failed = LogEntry(
+        Path("c.mcap"), "paper", error=" and ".join(["log 'c.mcap' is truncated at byte 12"] * 4)
+    )
+    batch = BatchScore("tiny", robot.weight, ("paper",), (entry, failed))
+    console = Console(file=io.StringIO(), width=80, record=True)
+    render_table(batch, console)
+    lines = console.export_text().splitlines()
+    assert next(line for line in lines if path in line).count("│") == 9  # the row, whole
+    assert "…" not in "".join(lines)
+    failures = [line for line in lines if line.startswith("failed")]
+    assert len(failures) == 1 and failures[0].endswith("byte 12")
+
+
 # --- finding logs ----------------------------------------------------------------------------
 
 
@@ -368,9 +388,7 @@ def test_pipeline_parallel_equals_serial(tmp_path: Path) -> None:
     Needs the finished pipeline (`cfest.pipeline.run_estimate`), the simulator and the
     planar biped's URDF; until then it fails rather than skipping.
     """
-    from typer.testing import CliRunner
-
-    from cfest.cli import app
+    from cfest.cli import main  # not typer's runner: `main` leaves the garbage collector as found
 
     logs = []
     for seed in (0, 1):
@@ -386,8 +404,7 @@ def test_pipeline_parallel_equals_serial(tmp_path: Path) -> None:
             "--noise",
             "realistic",
         ]
-        run = CliRunner().invoke(app, args)
-        assert run.exit_code == 0, run.output
+        assert main(args) == 0
         logs.append(out)
     logs.insert(1, tmp_path / "missing.mcap")
     serial = score_logs(logs, PLANAR_BIPED, ["paper"], jobs=1)

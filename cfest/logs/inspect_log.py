@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 from rich.console import Console
+from rich.markup import escape
 from rich.table import Table
 
 from cfest.config import RobotConfig
@@ -21,6 +22,7 @@ from cfest.logs.formats import log_kind, read_log, scan_log
 from cfest.logs.messages import SPECS
 from cfest.logs.roles import topic_roles
 from cfest.signals import JOINT_STATE
+from cfest.terminal import print_table
 
 
 @dataclass(frozen=True, slots=True)
@@ -176,33 +178,45 @@ def urdf_actuated_joints(config: RobotConfig) -> tuple[str, ...] | None:
 
 
 def _table(*headers: str) -> Table:
-    """A table whose cells wrap rather than cut names short on a narrow terminal."""
+    """A table whose cells wrap rather than cut names short on a narrow terminal
+    (and do not wrap off one: `cfest.terminal.print_table`)."""
     table = Table()
     for header in headers:
-        table.add_column(header, overflow="fold")
+        table.add_column(escape(header), overflow="fold")
     return table
 
 
 def render_inspect(report: InspectReport, console: Console) -> None:
-    """Print an `InspectReport` as tables."""
-    console.print(f"[bold]{report.path}[/bold]  {report.format}, {report.duration_s:.3f} s")
+    """Print an `InspectReport` as tables.
+
+    Names from the log and the config are escaped: rich would take ``[s]`` in a
+    name for markup, strike the rest through and drop the brackets.
+    """
+    console.print(
+        f"[bold]{escape(str(report.path))}[/bold]  {report.format}, {report.duration_s:.3f} s"
+    )
     table = _table("topic", "type", "count", "rate [Hz]", "largest gap [s]")
     for t in report.topics:
-        kind = t.msgtype if t.decoded else f"[dim]{t.msgtype or '?'} (not decoded)[/dim]"
-        table.add_row(t.topic, kind, str(t.count), f"{t.rate_hz:.1f}", f"{t.largest_gap_s:.4f}")
-    console.print(table)
+        kind = escape(t.msgtype or "?")
+        if not t.decoded:
+            kind = f"[dim]{kind} (not decoded)[/dim]"
+        table.add_row(
+            escape(t.topic), kind, str(t.count), f"{t.rate_hz:.1f}", f"{t.largest_gap_s:.4f}"
+        )
+    print_table(console, table)
     if report.mapped:
         roles = _table("config", "topic", "status")
         for m in report.mapped:
+            expected = " or ".join(m.expected)
             status = (
                 "[green]found[/green]" if m.ok
                 else "[red]missing[/red]" if m.found_type is None
-                else f"[red]type {m.found_type}, expected {' or '.join(m.expected)}[/red]"
+                else f"[red]{escape(f'type {m.found_type}, expected {expected}')}[/red]"
             )  # fmt: skip
-            roles.add_row(m.role, m.topic, status)
-        console.print(roles)
+            roles.add_row(escape(m.role), escape(m.topic), status)
+        print_table(console, roles)
     if report.note:
-        console.print(f"[yellow]{report.note}[/yellow]")
+        console.print(f"[yellow]{escape(report.note)}[/yellow]")
     elif report.mapped:
         console.print(f"joints found: {len(report.joints_found)}")
         for label, joints in (
@@ -210,4 +224,4 @@ def render_inspect(report: InspectReport, console: Console) -> None:
             ("not in the model", report.joints_extra),
         ):
             if joints:
-                console.print(f"[red]joints {label}: {', '.join(joints)}[/red]")
+                console.print(f"[red]joints {label}: {escape(', '.join(joints))}[/red]")
