@@ -13,6 +13,7 @@ import csv
 import io
 import json
 import math
+import re
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -239,12 +240,23 @@ def summary_rows(batch: BatchScore) -> list[tuple[str, str, list[str]]]:
     return rows
 
 
+def _md_cell(text: str) -> str:
+    """`text` in a Markdown table cell: its pipes escaped, so that they do not end the cell."""
+    return text.replace("|", "\\|")
+
+
+def _file_name(stem: str) -> str:
+    """`stem` with runs of anything but letters, digits, ``.``, ``-`` and ``_`` made one
+    ``_``: a plot's name that a Markdown link (no spaces, no parentheses) and a shell take as is."""
+    return re.sub(r"[^\w.-]+", "_", stem, flags=re.ASCII).strip("_") or "log"
+
+
 def write_markdown(
     batch: BatchScore,
     folder: str | Path,
     traces: Sequence[PlotTrace | EstimateResult] | None = None,
 ) -> Path:
-    """Write ``report.md`` and ``plots/NNN_<log>.png`` (one per log) into a folder.
+    """Write ``report.md`` and ``plots/NNN_<log>.png`` (one per log, `_file_name`) into a folder.
 
     Each plot follows Zhang et al.'s Fig. 4: body height on top, then one foot's
     horizontal (x) and vertical (z) force, reference (desired), estimate (one
@@ -273,7 +285,7 @@ def write_markdown(
         by_log.setdefault(trace.path, []).append(trace)
     plots = []
     for i, (log, group) in enumerate(by_log.items()):
-        name = f"plots/{i:03d}_{Path(log).stem or 'log'}.png"
+        name = f"plots/{i:03d}_{_file_name(Path(log).stem)}.png"
         with atomic_output(folder / name, overwrite=True) as tmp:
             _plot_log(group, tmp)
         plots.append((log, name))
@@ -293,7 +305,7 @@ def _markdown(batch: BatchScore, plots: list[tuple[str, str]]) -> str:
         "|---|---|" + "---:|" * len(_COLUMNS),
     ]
     lines += [
-        f"| {label} | {method} | " + " | ".join(cells) + " |"
+        f"| {_md_cell(label)} | {method} | " + " | ".join(cells) + " |"
         for label, method, cells in summary_rows(batch)
     ]
     if batch.failed:
@@ -302,7 +314,8 @@ def _markdown(batch: BatchScore, plots: list[tuple[str, str]]) -> str:
     if plots:
         lines += ["", "## Plots", ""]
         for log, name in plots:
-            lines += [f"### {Path(log).name}", "", f"![{Path(log).name}]({name})", ""]
+            alt = re.sub(r"([\\\[\]])", r"\\\1", Path(log).name)
+            lines += [f"### {Path(log).name}", "", f"![{alt}]({name})", ""]
     return "\n".join(lines).rstrip() + "\n"
 
 

@@ -6,6 +6,7 @@ import csv
 import io
 import json
 import math
+import re
 from dataclasses import replace
 from pathlib import Path
 
@@ -192,6 +193,22 @@ def test_markdown_report_with_plots(robot: RobotModel, tmp_path: Path) -> None:
     for png in pngs:
         assert_real_png(png)
     assert not list((tmp_path / "report").rglob("*.tmp"))
+
+
+def test_markdown_report_of_logs_with_awkward_names(robot: RobotModel, tmp_path: Path) -> None:
+    """A log named with spaces, brackets and a pipe keeps its table row whole, and its plot
+    gets a file name that its Markdown link can point at."""
+    log = "run/trial 1 [left|right] (new).mcap"
+    result = gait_result(robot, log)
+    entry = LogEntry(result.path, "paper", score=score_estimate(result))
+    batch = BatchScore("tiny", robot.weight, ("paper",), (entry,))
+    text = write_markdown(batch, tmp_path, [result]).read_text()
+    row = next(line for line in text.splitlines() if line.startswith("| run/trial"))
+    assert row.startswith("| run/trial 1 [left\\|right] (new).mcap | paper |")
+    header = next(line for line in text.splitlines() if line.startswith("| log |"))
+    assert len(re.split(r"(?<!\\)\|", row)) == len(header.split("|"))  # as many cells
+    assert [p.name for p in (tmp_path / "plots").iterdir()] == ["000_trial_1_left_right_new.png"]
+    assert "![trial 1 \\[left|right\\] (new).mcap](plots/000_trial_1_left_right_new.png)" in text
 
 
 def test_markdown_from_batch_traces(robot: RobotModel, tmp_path: Path) -> None:
