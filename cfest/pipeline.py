@@ -5,6 +5,7 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -21,7 +22,7 @@ from cfest.contact_state import (
     refine_contact,
     touchdown_windows,
 )
-from cfest.errors import DataError
+from cfest.errors import DataError, UsageError
 from cfest.forces import ForceEstimate
 from cfest.logs import config_topics, read_log
 from cfest.model import RobotModel
@@ -67,6 +68,20 @@ class EstimateOptions:
     contact_source: Literal["auto", "switch", "detect"] = "auto"
     salvage: bool = False
     references: bool = True
+
+    def __post_init__(self) -> None:
+        """Check the time range before any log is read: a long log takes seconds to read.
+
+        Raises:
+            UsageError: A bound is not a finite number, or the start is not before the end.
+        """
+        for name, value in (("--start", self.start_s), ("--end", self.end_s)):
+            if value is not None and not math.isfinite(value):
+                raise UsageError(
+                    f"{name} {value}: expected a finite time in seconds from the log's start"
+                )
+        if self.start_s is not None and self.end_s is not None and self.start_s >= self.end_s:
+            raise UsageError(f"--start {self.start_s:g} s is not before --end {self.end_s:g} s")
 
 
 @dataclass(frozen=True, slots=True)

@@ -25,7 +25,8 @@ def crop_signals(signals: SignalSet, start_s: float | None, end_s: float | None)
     keep = (t >= lo) & (t <= hi)
     if keep.sum() < 2:
         raise UsageError(
-            f"time range [{start_s}, {end_s}] s holds {int(keep.sum())} samples; "
+            f"time range [{'start' if start_s is None else start_s}, "
+            f"{'end' if end_s is None else end_s}] s holds {int(keep.sum())} samples; "
             f"the log spans 0 to {t[-1]:.3f} s"
         )
     rows = np.flatnonzero(keep)

@@ -387,6 +387,12 @@ CASES = [
          r"output '.*out\.txt': unknown table suffix '\.txt'; expected \.parquet or \.csv"),
     Case("empty_time_range", lambda b, d: estimate(b.log("mcap"), d, "--start", "5", "--end", "6"), 2,
          r"time range \[5\.0, 6\.0\] s holds 0 samples; the log spans 0 to 1\.999 s"),
+    Case("time_range_from_past_the_end", lambda b, d: estimate(b.log("mcap"), d, "--start", "5"), 2,
+         r"time range \[5\.0, end\] s holds 0 samples; the log spans 0 to 1\.999 s$"),
+    Case("time_range_reversed", lambda b, d: estimate(b.log("mcap"), d, "--start", "1.5", "--end", "0.5"), 2,
+         r"--start 1\.5 s is not before --end 0\.5 s$"),
+    Case("time_range_not_finite", lambda b, d: estimate(b.log("mcap"), d, "--end", "nan"), 2,
+         r"--end nan: expected a finite time in seconds from the log's start$"),
     Case("bad_option_value", lambda b, d: estimate(b.log("mcap"), d, "--method", "pepper"), 2,
          r"--method must be one of paper, torque, momentum, found 'pepper'; did you mean 'paper'\?"),
 ]
