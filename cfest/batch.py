@@ -295,18 +295,23 @@ def _worst_log(batch: BatchScore, method: str, key: str) -> Path:
 def _parse_rule(rule: str, targets: set[str] | None) -> tuple[str, str, str, float]:
     """(rule, stat, flat key, limit) of one ``METRIC=VALUE`` rule; targets None: any."""
     names = ", ".join(sorted(targets)) if targets else "total or a contact"
-    usage = (
-        f"bad --fail-above rule '{rule}': expected METRIC=VALUE, METRIC one of "
-        f"{', '.join(GATE_METRICS)} or [mean.|worst.][tracking.]WINDOW.TARGET[.AXIS].METRIC "
-        f"(windows: {', '.join(WINDOWS)}; targets: {names}; axes: {', '.join(AXES)})"
-    )
+
+    def bad(reason: str) -> UsageError:
+        return UsageError(
+            f"bad --fail-above rule '{rule}': {reason}; expected METRIC=VALUE, METRIC one of "
+            f"{', '.join(GATE_METRICS)} or [mean.|worst.][tracking.]WINDOW.TARGET[.AXIS].METRIC "
+            f"(windows: {', '.join(WINDOWS)}; targets: {names}; axes: {', '.join(AXES)})"
+        )
+
     name, sep, value = rule.partition("=")
+    if not sep:
+        raise bad("no '='")
     try:
         limit = float(value)
     except ValueError:
         limit = math.nan
-    if not sep or not math.isfinite(limit):
-        raise UsageError(usage)
+    if not math.isfinite(limit):
+        raise bad(f"VALUE '{value}' is not a finite number")
     parts = name.strip().split(".")
     stat = parts.pop(0) if parts[0] in ("mean", "worst") and len(parts) > 1 else "worst"
     prefix = parts.pop(0) + "." if parts and parts[0] == "tracking" else ""
@@ -314,13 +319,18 @@ def _parse_rule(rule: str, targets: set[str] | None) -> tuple[str, str, str, flo
         parts = ["headline", TOTAL, *parts]
     if len(parts) == 3:
         parts.insert(2, "norm")
-    if (
-        len(parts) != 4
-        or parts[3] not in GATE_METRICS
-        or parts[0] not in WINDOWS
-        or parts[2] not in AXES
+    if len(parts) != 4:
+        raise bad(
+            f"METRIC '{name}' has {len(parts)} dotted parts besides mean., worst. and tracking.; "
+            "expected 1, 3 or 4"
+        )
+    window, target, axis, metric = parts
+    for kind, part, choices in (
+        ("metric", metric, GATE_METRICS),
+        ("window", window, WINDOWS),
+        ("axis", axis, AXES),
+        ("target", target, targets),
     ):
-        raise UsageError(usage)
-    if targets is not None and parts[1] not in targets:
-        raise UsageError(usage)
+        if choices is not None and part not in choices:
+            raise bad(f"{kind} '{part}' is unknown{closest(part, choices)}")
     return rule, stat, prefix + ".".join(parts), limit

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import re
 from pathlib import Path
 
 import numpy as np
@@ -474,23 +475,26 @@ def test_gate_fails_when_a_log_failed(tmp_path: Path) -> None:
 
 
 @pytest.mark.parametrize(
-    "rule",
+    ("rule", "reason"),
     [
-        "rmse",
-        "rmse=abc",
-        "rmse=nan",
-        "correlation=1",
-        "headline.total.w.rmse=1",
-        "takeoff.total.rmse=1",
-        "headline.left_fot.rmse=1",
-        "a.b.c.d.e.rmse=1",
+        ("rmse", "no '='"),
+        ("rmse=abc", "VALUE 'abc' is not a finite number"),
+        ("rmse=nan", "VALUE 'nan' is not a finite number"),
+        ("correlation=1", "metric 'correlation' is unknown"),
+        ("headline.total.w.rmse=1", "axis 'w' is unknown"),
+        ("takeoff.total.rmse=1", "window 'takeoff' is unknown; did you mean 'liftoff'?"),
+        ("headline.left_fot.rmse=1", "target 'left_fot' is unknown; did you mean 'left_foot'?"),
+        ("a.b.c.d.e.rmse=1", "METRIC 'a.b.c.d.e.rmse' has 6 dotted parts besides"),
     ],
 )
-def test_gate_rule_syntax(tmp_path: Path, rule: str) -> None:
-    """A malformed rule is a UsageError listing the valid metric names."""
+def test_gate_rule_syntax(tmp_path: Path, rule: str, reason: str) -> None:
+    """A malformed rule is a UsageError saying what is wrong, then listing the valid names."""
     batch = batch_of(tmp_path, (0.0,))
-    with pytest.raises(UsageError, match=r"METRIC=VALUE.*rmse, rmse_pct, mae.*windows: headline"):
+    with pytest.raises(UsageError) as raised:
         gate(batch, [rule])
+    message = str(raised.value)
+    assert message.startswith(f"bad --fail-above rule '{rule}': {reason}")
+    assert re.search(r"; expected METRIC=VALUE.*rmse, rmse_pct, mae.*windows: headline", message)
 
 
 def test_gate_validates_without_a_batch() -> None:
