@@ -32,6 +32,7 @@ app = typer.Typer(
     pretty_exceptions_enable=False,
 )
 out = Console()
+RRD_MAGIC = b"RRF"  # the first bytes of every .rrd (then a format digit and Rerun's version)
 
 RobotOpt = Annotated[
     Path, typer.Option("--robot", "-r", help="Robot config: robot.toml or its folder.")
@@ -81,8 +82,10 @@ def simulate(
     _choice("--noise", noise, ("none", "realistic"))
     _choice("--gait", gait, ("jog", "bob"))
     _choice("--controller", controller, ("regulator", "position"))
-    if duration <= 0:
-        raise UsageError(f"--duration must be > 0 s, found {duration}")
+    if not 0 < duration < float("inf"):  # NaN too
+        raise UsageError(f"--duration must be a finite time > 0 s, found {duration}")
+    if seed < 0:
+        raise UsageError(f"--seed must be >= 0, found {seed}")
     _check_output(output, force)
     start_work()
     with progress_reporter() as report:
@@ -240,6 +243,15 @@ def view(recording: Annotated[Path, typer.Argument(help="A .rrd file written by 
     start_work()
     if not recording.is_file():
         raise UsageError(f"recording '{recording}' does not exist")
+    try:
+        with recording.open("rb") as f:
+            head = f.read(len(RRD_MAGIC))
+    except OSError as err:
+        raise UsageError(f"cannot read recording '{recording}': {err.strerror or err}") from err
+    if head != RRD_MAGIC:
+        raise UsageError(
+            f"'{recording}' is not a Rerun recording: an .rrd starts with '{RRD_MAGIC.decode()}'"
+        )
     if sys.platform.startswith("linux") and not (
         os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")
     ):

@@ -122,7 +122,22 @@ def test_command_works_with_the_collector_on_and_leaves_it_as_found(
             2,
             r"^error: --gait must be one of jog, bob",
         ),
+        (
+            ["simulate", "-o", "z.mcap", "--duration", "nan"],
+            2,
+            r"^error: --duration must be a finite time > 0 s, found nan$",
+        ),
+        (
+            ["simulate", "-o", "z.mcap", "--seed", "-3"],
+            2,
+            r"^error: --seed must be >= 0, found -3$",
+        ),
         (["view", "missing.rrd"], 2, r"^error: recording 'missing.rrd' does not exist$"),
+        (
+            ["view", "robot.toml"],
+            2,
+            r"^error: 'robot.toml' is not a Rerun recording: an \.rrd starts with 'RRF'$",
+        ),
     ],
 )
 def test_errors_are_one_line_with_exit_code(
@@ -130,6 +145,7 @@ def test_errors_are_one_line_with_exit_code(
 ) -> None:
     """Each mistake ends in exactly one `error: ...` line on stderr and the stated exit code."""
     monkeypatch.chdir(tmp_path)
+    (tmp_path / "robot.toml").write_text('name = "not a recording"\n')
     got, stdout, stderr = run(capsys, *args)
     assert got == code, stderr
     lines = stderr.strip().splitlines()
