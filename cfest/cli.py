@@ -151,6 +151,7 @@ def estimate(
     for path in (output, mcap, rrd):
         if path is not None:
             _check_output(path, force)
+    _check_distinct([log], {"--output": output, "--mcap": mcap, "--rrd": rrd})
     model = load_model(load_config(robot))
     options = EstimateOptions(
         method=method,
@@ -214,6 +215,7 @@ def score(
         if path is not None:
             _check_output(path, force)
     paths = expand_logs(logs)
+    _check_distinct(paths, {"--json": json_out, "--csv": csv_out})
     gate([], fail_above or [])  # validates the rules before the work starts
     start_work()
     with progress_reporter() as progress:
@@ -287,6 +289,24 @@ def _check_output(path: Path, force: bool) -> None:
         raise OutputError(f"cannot write '{path}': folder '{parent}' does not exist")
     if not os.access(parent, os.W_OK):
         raise OutputError(f"cannot write '{path}': folder '{parent}' is not writable")
+
+
+def _check_distinct(logs: list[Path], outputs: dict[str, Path | None]) -> None:
+    """Refuse an output that is (or is inside) a log being read, or that another output names:
+    even with --force, writing it would replace the log, or one output would replace another."""
+    sources = [p.resolve() for p in logs]
+    seen: dict[Path, str] = {}
+    for option, path in outputs.items():
+        if path is None:
+            continue
+        where = path.resolve()
+        if any(where == s or s in where.parents for s in sources):
+            raise UsageError(f"{option} '{path}' is a log being read; write it elsewhere")
+        if where in seen:
+            raise UsageError(
+                f"{option} '{path}' is also the path of {seen[where]}; give each output its own"
+            )
+        seen[where] = option
 
 
 MMAP_THRESHOLD = 8 * 1024 * 1024  # arrays above this get their own pages, returned when freed

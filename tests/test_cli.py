@@ -154,6 +154,29 @@ def test_errors_are_one_line_with_exit_code(
     assert "Traceback" not in stderr + stdout
 
 
+def test_outputs_never_replace_the_log_or_each_other(
+    capsys, biped_jog_log: Path, tmp_path: Path
+) -> None:
+    """Even with --force, an output that names a log being read, or another output's path,
+    is refused before any work, and the log is left as it was."""
+    log = tmp_path / "run.mcap"
+    log.write_bytes(biped_jog_log.read_bytes())
+    before = log.read_bytes()
+    table, summary = tmp_path / "o.parquet", tmp_path / "s.out"
+    cases = [
+        (["estimate", log, "-o", table, "--mcap", log], f"--mcap '{log}' is a log being read"),
+        (["estimate", log, "-o", table, "--rrd", table], f"--rrd '{table}' is also the path of --output"),
+        (["score", tmp_path, "--json", log], f"--json '{log}' is a log being read"),
+        (["score", log, "--json", summary, "--csv", summary], f"--csv '{summary}' is also the path of --json"),
+    ]  # fmt: skip
+    for args, message in cases:
+        code, stdout, stderr = run(capsys, *args, "--robot", BIPED, "--force")
+        assert code == 2, stderr
+        assert stderr.startswith(f"error: {message}") and stderr.count("\n") == 1, stderr
+        assert log.read_bytes() == before and stdout == ""
+    assert not table.exists() and not summary.exists()
+
+
 def test_existing_output_needs_force(capsys, biped_jog_log: Path, tmp_path: Path) -> None:
     """An existing output is refused before any work, left as it was, and --force replaces it."""
     out = tmp_path / "est.parquet"
