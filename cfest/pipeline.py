@@ -30,7 +30,7 @@ from cfest.reconstruct import reconstruct_state
 from cfest.references import fused_acceleration, measured_acceleration, reference_acceleration
 from cfest.signals import SignalSet
 from cfest.state import RobotState
-from cfest.timerange import crop_signals, select_contacts
+from cfest.timerange import check_contacts, crop_signals, select_contacts
 
 Method = Literal["paper", "torque", "momentum"]
 
@@ -124,6 +124,7 @@ def run_estimate(
     Raises:
         CfestError: The log, the config or the options cannot give an estimate.
     """
+    check_contacts(options.contacts, robot.config.contact_names)  # before the log is read
     report = progress or (lambda stage, fraction: None)
     notes: list[str] = []
     report("read", 0.0)

@@ -43,6 +43,22 @@ def crop_signals(signals: SignalSet, start_s: float | None, end_s: float | None)
     return dataclasses.replace(signals, **changes)
 
 
+def check_contacts(names: tuple[str, ...] | None, known: tuple[str, ...]) -> None:
+    """Check the contacts a user named (None: all) against the robot's.
+
+    Raises:
+        UsageError: A name is not a contact, or is given twice.
+    """
+    for i, name in enumerate(names or ()):
+        if name not in known:
+            raise UsageError(
+                f"--contacts: '{name}' is not a contact{closest(name, known)}; "
+                f"contacts: {', '.join(known)}"
+            )
+        if name in names[:i]:
+            raise UsageError(f"--contacts: '{name}' is given twice")
+
+
 def select_contacts(forces: ForceEstimate, names: tuple[str, ...] | None) -> ForceEstimate:
     """The estimate with only the named contacts' per-contact columns (the total stays whole).
 
@@ -51,12 +67,7 @@ def select_contacts(forces: ForceEstimate, names: tuple[str, ...] | None) -> For
     """
     if names is None:
         return forces
-    for name in names:
-        if name not in forces.contact_names:
-            raise UsageError(
-                f"--contacts: '{name}' is not a contact{closest(name, forces.contact_names)}; "
-                f"contacts: {', '.join(forces.contact_names)}"
-            )
+    check_contacts(names, forces.contact_names)
     idx = [forces.contact_names.index(n) for n in names]
     return dataclasses.replace(
         forces,
