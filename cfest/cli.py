@@ -214,8 +214,10 @@ def score(
     for path in (json_out, csv_out):
         if path is not None:
             _check_output(path, force)
+    if report is not None:
+        _check_report_folder(report, force)
     paths = expand_logs(logs)
-    _check_distinct(paths, {"--json": json_out, "--csv": csv_out})
+    _check_distinct(paths, {"--json": json_out, "--csv": csv_out, "--report": report})
     gate([], fail_above or [])  # validates the rules before the work starts
     start_work()
     with progress_reporter() as progress:
@@ -289,6 +291,16 @@ def _check_output(path: Path, force: bool) -> None:
         raise OutputError(f"cannot write '{path}': folder '{parent}' does not exist")
     if not os.access(parent, os.W_OK):
         raise OutputError(f"cannot write '{path}': folder '{parent}' is not writable")
+
+
+def _check_report_folder(folder: Path, force: bool) -> None:
+    """Check, before the work, that `folder` can take a report: a folder, made if missing in
+    an existing one, whose report.md is replaced only with --force."""
+    from cfest.errors import OutputError
+
+    if folder.exists() and not folder.is_dir():
+        raise OutputError(f"--report '{folder}' is a file; expected a folder (made if missing)")
+    _check_output(folder / "report.md" if folder.is_dir() else folder, force)
 
 
 def _check_distinct(logs: list[Path], outputs: dict[str, Path | None]) -> None:

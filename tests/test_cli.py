@@ -177,6 +177,38 @@ def test_outputs_never_replace_the_log_or_each_other(
     assert not table.exists() and not summary.exists()
 
 
+def test_report_folder_is_checked_before_the_work(
+    capsys, biped_jog_log: Path, tmp_path: Path
+) -> None:
+    """`score --report DIR`: a file there, a missing parent folder, or a report.md without
+    --force is one error before any log is scored; with --force the report is replaced."""
+    (tmp_path / "afile").write_text("kept")
+    folder = tmp_path / "rep"
+    folder.mkdir()
+    (folder / "report.md").write_text("old")
+    cases = [
+        (
+            tmp_path / "afile",
+            r"--report '.*afile' is a file; expected a folder \(made if missing\)",
+        ),
+        (tmp_path / "no" / "rep", r"cannot write '.*no/rep': folder '.*no' does not exist"),
+        (folder, r"output '.*rep/report\.md' exists; pass --force to overwrite it"),
+    ]
+    for where, message in cases:
+        code, stdout, stderr = run(
+            capsys, "score", biped_jog_log, "--robot", BIPED, "--report", where
+        )
+        assert code == 2 and re.fullmatch(f"error: {message}\n", stderr), stderr
+        assert stdout == ""  # no table: nothing was scored
+    assert (tmp_path / "afile").read_text() == "kept" and not (tmp_path / "no").exists()
+    assert (folder / "report.md").read_text() == "old"
+    code, _, stderr = run(
+        capsys, "score", biped_jog_log, "--robot", BIPED, "--report", folder, "-f"
+    )
+    assert code == 0, stderr
+    assert (folder / "report.md").read_text().startswith("# Contact force accuracy: planar_biped")
+
+
 def test_existing_output_needs_force(capsys, biped_jog_log: Path, tmp_path: Path) -> None:
     """An existing output is refused before any work, left as it was, and --force replaces it."""
     out = tmp_path / "est.parquet"
