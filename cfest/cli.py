@@ -152,6 +152,10 @@ def estimate(
         if path is not None:
             _check_output(path, force)
     _check_distinct([log], {"--output": output, "--mcap": mcap, "--rrd": rrd})
+    if spawn:
+        if rrd is None:
+            raise UsageError("--spawn opens the recording: pass --rrd FILE.rrd with it")
+        _check_display(rrd, instead="run without --spawn, then ")
     model = load_model(load_config(robot))
     options = EstimateOptions(
         method=method,
@@ -256,13 +260,7 @@ def view(recording: Annotated[Path, typer.Argument(help="A .rrd file written by 
         raise UsageError(
             f"'{recording}' is not a Rerun recording: an .rrd starts with '{RRD_MAGIC.decode()}'"
         )
-    if sys.platform.startswith("linux") and not (
-        os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")
-    ):
-        raise OutputError(
-            f"no display to open the viewer on; copy '{recording}' to a machine with a screen "
-            f"and run 'rerun {recording}' there (Rerun viewer {RERUN_VERSION})"
-        )
+    _check_display(recording)
     command = viewer_command(recording)
     if command is None:
         raise OutputError(
@@ -270,6 +268,21 @@ def view(recording: Annotated[Path, typer.Argument(help="A .rrd file written by 
             f"and run 'rerun {recording}'"
         )
     subprocess.Popen(command)
+
+
+def _check_display(recording: Path, instead: str = "") -> None:
+    """Raises OutputError where the viewer would have no screen (Linux without X or Wayland);
+    the message says what to do `instead`, then how to open the recording elsewhere."""
+    from cfest.errors import OutputError
+    from cfest.recording import RERUN_VERSION
+
+    if sys.platform.startswith("linux") and not (
+        os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")
+    ):
+        raise OutputError(
+            f"no display to open the viewer on; {instead}copy '{recording}' to a machine with a "
+            f"screen and run 'rerun {recording}' there (Rerun viewer {RERUN_VERSION})"
+        )
 
 
 def _choice(option: str, value: str, choices: tuple[str, ...]) -> None:

@@ -132,6 +132,11 @@ def test_command_works_with_the_collector_on_and_leaves_it_as_found(
             2,
             r"^error: --seed must be >= 0, found -3$",
         ),
+        (
+            ["estimate", "x.mcap", "--robot", BIPED, "-o", "y.parquet", "--spawn"],
+            2,
+            r"^error: --spawn opens the recording: pass --rrd FILE\.rrd with it$",
+        ),
         (["view", "missing.rrd"], 2, r"^error: recording 'missing.rrd' does not exist$"),
         (
             ["view", "robot.toml"],
@@ -232,6 +237,25 @@ def test_view_without_a_display_says_what_to_do(capsys, tmp_path: Path, monkeypa
     assert re.fullmatch(
         r"error: no display to open the viewer on; .*Rerun viewer 0\.41\.0\)\n", stderr
     )
+
+
+def test_spawn_without_a_display_is_refused_before_the_work(
+    capsys, biped_jog_log: Path, tmp_path: Path, monkeypatch
+) -> None:
+    """`estimate --rrd --spawn` with no screen says so before estimating, and writes nothing
+    (the viewer would otherwise fail after the run, in Rerun's own words)."""
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    table, rrd = tmp_path / "est.parquet", tmp_path / "est.rrd"
+    args = ["estimate", biped_jog_log, "--robot", BIPED, "-o", table, "--rrd", rrd, "--spawn"]
+    code, stdout, stderr = run(capsys, *args)
+    assert code == 2 and stdout == ""
+    assert re.fullmatch(
+        r"error: no display to open the viewer on; run without --spawn, then copy '.*est\.rrd' "
+        r"to a machine with a screen and run 'rerun .*est\.rrd' there \(Rerun viewer 0\.41\.0\)\n",
+        stderr,
+    ), stderr
+    assert not table.exists() and not rrd.exists()
 
 
 def test_estimate_leaves_scipy_stats_and_filterpy_unloaded() -> None:
