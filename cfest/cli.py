@@ -76,6 +76,7 @@ def simulate(
 ) -> None:
     """Run the bundled MuJoCo planar biped and write its log."""
     from cfest.logs import write_log
+    from cfest.logs.atomic import check_target
     from cfest.progress import progress_reporter
     from cfest.sim.simulate import simulate as run
 
@@ -87,6 +88,8 @@ def simulate(
     if seed < 0:
         raise UsageError(f"--seed must be >= 0, found {seed}")
     _check_output(output, force)
+    if not output.suffix or str(output).endswith(("/", "\\")):  # a ROS 2 bag folder
+        check_target(output, force, folder=True)
     start_work()
     with progress_reporter() as report:
         streams = run(

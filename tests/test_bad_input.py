@@ -114,6 +114,17 @@ def _directory_kept(d: Path) -> None:
     assert (d / OUT / "keep.txt").read_text() == "precious"
 
 
+def _bag_over_a_folder(base: Base, d: Path) -> list[str]:
+    (d / "data").mkdir()
+    (d / "data" / "keep.txt").write_text("precious")
+    return ["simulate", "-o", str(d / "data"), "--duration", "0.05", "--force"]
+
+
+def _folder_kept(d: Path) -> None:
+    assert [p.name for p in (d / "data").iterdir()] == ["keep.txt"]
+    assert (d / "data" / "keep.txt").read_text() == "precious"
+
+
 def _compressed_cut(compression: str, keep: float, *extra: str) -> Build:
     def build(base: Base, d: Path) -> list[str]:
         bag = recompressed_bag(base.log("ros1"), d / "full.bag", compression)
@@ -383,6 +394,10 @@ CASES = [
     Case("output_is_a_directory", _output_directory, 2,
          r"output '.*out\.parquet' is a directory; cfest writes a file there and replaces only a file",
          check=_directory_kept),
+    Case("bag_over_a_folder", _bag_over_a_folder, 2,
+         r"output '.*data' is a folder that is not a ROS 2 bag \(no metadata\.yaml\); "
+         r"cfest replaces only a bag or an empty folder with a bag$",
+         check=_folder_kept),
     Case("output_unknown_suffix", lambda b, d: ["estimate", str(b.log("mcap")), "-r", str(ROBOT), "-o", str(d / "out.txt")], 2,
          r"output '.*out\.txt': unknown table suffix '\.txt'; expected \.parquet or \.csv"),
     Case("empty_time_range", lambda b, d: estimate(b.log("mcap"), d, "--start", "5", "--end", "6"), 2,

@@ -293,6 +293,21 @@ def test_overwrite_is_refused_unless_asked(tmp_path: Path) -> None:
     assert sorted(p.name for p in tmp_path.iterdir()) == ["a.csv", "a.mcap", "bag"]
 
 
+def test_a_bag_replaces_only_a_bag_or_an_empty_folder(tmp_path: Path) -> None:
+    """With overwrite, a ROS 2 bag replaces a bag or an empty folder, never other files."""
+    streams = robot_streams()[:2]
+    (tmp_path / "data").mkdir()
+    (tmp_path / "data" / "keep.txt").write_text("precious")
+    with pytest.raises(OutputError, match=r"'.*data' is a folder that is not a ROS 2 bag"):
+        write_log(tmp_path / "data", streams, overwrite=True)
+    assert [p.name for p in (tmp_path / "data").iterdir()] == ["keep.txt"]
+    (tmp_path / "empty").mkdir()
+    write_log(tmp_path / "empty", streams, overwrite=True)
+    write_log(tmp_path / "empty", streams, overwrite=True)  # now a bag
+    assert set(read_log(tmp_path / "empty").streams) == {s.topic for s in streams}
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["data", "empty"]  # no temporaries
+
+
 def test_missing_topic_lists_topics(written: dict[str, Path]) -> None:
     """A requested topic that is absent raises TopicNotFound listing the topics present."""
     for fmt in ("mcap", "ros1", "ros2-sqlite3"):

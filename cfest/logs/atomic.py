@@ -4,7 +4,7 @@ A failed write (an exception anywhere inside the ``with`` block) removes the
 temporary file or directory and leaves the target as it was. An existing
 target is refused unless ``overwrite`` is set; then it is replaced only once
 the new output is complete, and only by one of its kind (a file by a file, a
-directory by a directory).
+directory by a directory; a ROS 2 bag replaces only a bag or an empty folder).
 """
 
 from __future__ import annotations
@@ -19,14 +19,25 @@ from pathlib import Path
 from cfest.errors import OutputError
 
 
-def check_target(target: Path, overwrite: bool) -> None:
+def check_target(target: Path, overwrite: bool, folder: bool = False) -> None:
     """Refuse an existing target unless `overwrite` is set.
 
+    A folder output (`folder`: a ROS 2 bag) replaces only a ROS 2 bag (a folder
+    with ``metadata.yaml``) or an empty folder, even with `overwrite`: never a
+    folder of other files, such as the one a mistyped ``-o`` names.
+
     Raises:
-        OutputError: The target exists and `overwrite` is False.
+        OutputError: The target exists and `overwrite` is False, or it is a folder
+            that a bag may not replace.
     """
     if (target.exists() or target.is_symlink()) and not overwrite:
         raise OutputError(f"output '{target}' exists; pass --force to overwrite it")
+    if folder and target.is_dir() and not target.is_symlink():
+        if not (target / "metadata.yaml").is_file() and any(target.iterdir()):
+            raise OutputError(
+                f"output '{target}' is a folder that is not a ROS 2 bag (no metadata.yaml); "
+                "cfest replaces only a bag or an empty folder with a bag"
+            )
 
 
 @contextmanager
@@ -45,7 +56,7 @@ def atomic_output(
             be created, or the rename fails.
     """
     target = Path(target)
-    check_target(target, overwrite)
+    check_target(target, overwrite, folder=keep_name)
     try:
         target.parent.mkdir(parents=True, exist_ok=True)
     except OSError as err:
