@@ -87,8 +87,9 @@ def simulate(
         raise UsageError(f"--duration must be a finite time > 0 s, found {duration}")
     if seed < 0:
         raise UsageError(f"--seed must be >= 0, found {seed}")
-    _check_output(output, force)
-    if not output.suffix or str(output).endswith(("/", "\\")):  # a ROS 2 bag folder
+    bag = not output.suffix or str(output).endswith(("/", "\\"))  # a ROS 2 bag folder
+    _check_output(output, force, folder=bag)
+    if bag:
         check_target(output, force, folder=True)
     start_work()
     with progress_reporter() as report:
@@ -297,11 +298,16 @@ def _choice(option: str, value: str, choices: tuple[str, ...]) -> None:
         )
 
 
-def _check_output(path: Path, force: bool) -> None:
+def _check_output(path: Path, force: bool, folder: bool = False) -> None:
+    """Check, before the work, that the output `path` (a file, or a `folder`) can be written."""
     from cfest.errors import OutputError
 
     if path.exists() and not force:
         raise OutputError(f"output '{path}' exists; pass --force to overwrite it")
+    if path.is_dir() and not folder:
+        raise OutputError(
+            f"output '{path}' is a directory; cfest writes a file there and replaces only a file"
+        )
     parent = path.parent if str(path.parent) else Path(".")
     if not parent.is_dir():
         raise OutputError(f"cannot write '{path}': folder '{parent}' does not exist")
