@@ -335,10 +335,20 @@ def load_config(path: str | Path) -> RobotConfig:
         ConfigError: The file is missing, is not TOML, or breaks the schema.
     """
     path = Path(path)
-    if path.is_dir():
+    folder = path if path.is_dir() else None
+    if folder is not None:
         path = path / "robot.toml"
     if not path.is_file():
-        raise ConfigError(f"robot config '{path}' does not exist; expected a robot.toml file")
+        inside = sorted(folder.glob("*/robot.toml")) if folder is not None else []
+        hint = (
+            f"; configs in '{folder}': {', '.join(str(p.parent) for p in inside)}" if inside else ""
+        )
+        raise ConfigError(f"robot config '{path}' does not exist; expected a robot.toml file{hint}")
+    if path.suffix.lower() in (".urdf", ".xacro", ".xml"):
+        raise ConfigError(
+            f"'{path}' is a robot description, not a cfest config; pass the robot.toml "
+            "(or its folder) whose 'urdf' key names it"
+        )
     try:
         data = tomllib.loads(path.read_text(encoding="utf-8"))
     except (tomllib.TOMLDecodeError, UnicodeDecodeError, OSError) as err:

@@ -384,6 +384,12 @@ CASES = [
          r"robot\.toml: key 'urdf' names '.*nope\.urdf', which does not exist"),
     Case("config_frame_not_in_urdf", _robot(replace_once('frame = "left_foot"', 'frame = "left_toe"')), 1,
          r"contact 'left_foot': frame 'left_toe' is not in the URDF; did you mean '.*'\?; URDF frames: world, "),
+    Case("config_folder_of_configs", lambda b, d: estimate(b.log("mcap"), d, robot=ROBOT.parent), 2,
+         r"robot config '.*robots/robot\.toml' does not exist; expected a robot\.toml file; "
+         r"configs in '.*robots': .*robots/planar_biped$"),
+    Case("config_is_the_urdf", lambda b, d: estimate(b.log("mcap"), d, robot=ROBOT / "planar_biped.urdf"), 2,
+         r"'.*planar_biped\.urdf' is a robot description, not a cfest config; pass the robot\.toml "
+         r"\(or its folder\) whose 'urdf' key names it$"),
     Case("config_absent", lambda b, d: estimate(b.log("mcap"), d, robot=d / "nowhere"), 2,
          r"robot config '.*nowhere' does not exist; expected a robot\.toml file"),
     # Outputs and options.
