@@ -349,6 +349,8 @@ def load_config(path: str | Path) -> RobotConfig:
             f"'{path}' is a robot description, not a cfest config; pass the robot.toml "
             "(or its folder) whose 'urdf' key names it"
         )
+    if path.suffix.lower() in (".mcap", ".bag", ".db3", ".csv"):
+        raise ConfigError(f"'{path}' is a log, not a cfest config; --robot takes a robot.toml")
     try:
         data = tomllib.loads(path.read_text(encoding="utf-8"))
     except (tomllib.TOMLDecodeError, UnicodeDecodeError, OSError) as err:

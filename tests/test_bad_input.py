@@ -390,6 +390,8 @@ CASES = [
     Case("config_is_the_urdf", lambda b, d: estimate(b.log("mcap"), d, robot=ROBOT / "planar_biped.urdf"), 2,
          r"'.*planar_biped\.urdf' is a robot description, not a cfest config; pass the robot\.toml "
          r"\(or its folder\) whose 'urdf' key names it$"),
+    Case("config_is_a_log", lambda b, d: estimate(b.log("mcap"), d, robot=b.log("mcap")), 2,
+         r"'.*\.mcap' is a log, not a cfest config; --robot takes a robot\.toml$"),
     Case("config_absent", lambda b, d: estimate(b.log("mcap"), d, robot=d / "nowhere"), 2,
          r"robot config '.*nowhere' does not exist; expected a robot\.toml file"),
     # Outputs and options.
