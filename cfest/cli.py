@@ -76,7 +76,7 @@ def simulate(
 ) -> None:
     """Run the bundled MuJoCo planar biped and write its log."""
     from cfest.logs import write_log
-    from cfest.logs.atomic import check_target
+    from cfest.logs.formats import names_a_bag_folder
     from cfest.progress import progress_reporter
     from cfest.sim.simulate import simulate as run
 
@@ -87,10 +87,7 @@ def simulate(
         raise UsageError(f"--duration must be a finite time > 0 s, found {duration}")
     if seed < 0:
         raise UsageError(f"--seed must be >= 0, found {seed}")
-    bag = not output.suffix or str(output).endswith(("/", "\\"))  # a ROS 2 bag folder
-    _check_output(output, force, folder=bag)
-    if bag:
-        check_target(output, force, folder=True)
+    _check_output(output, force, folder=names_a_bag_folder(output))
     start_work()
     with progress_reporter() as report:
         streams = run(
@@ -299,11 +296,12 @@ def _choice(option: str, value: str, choices: tuple[str, ...]) -> None:
 
 
 def _check_output(path: Path, force: bool, folder: bool = False) -> None:
-    """Check, before the work, that the output `path` (a file, or a `folder`) can be written."""
+    """Check, before the work, that the output `path` (a file, or a `folder`: a ROS 2 bag) can
+    be written, by the rules the writer applies (`cfest.logs.atomic.check_target`)."""
     from cfest.errors import OutputError
+    from cfest.logs.atomic import check_target
 
-    if path.exists() and not force:
-        raise OutputError(f"output '{path}' exists; pass --force to overwrite it")
+    check_target(path, force, folder=folder)
     if path.is_dir() and not folder:
         raise OutputError(
             f"output '{path}' is a directory; cfest writes a file there and replaces only a file"

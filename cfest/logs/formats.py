@@ -128,6 +128,11 @@ def read_log(
     return RawLog(target, scan.format, scan.topics, streams, scan.salvaged)
 
 
+def names_a_bag_folder(path: str | Path) -> bool:
+    """Whether `write_log` writes a ROS 2 bag folder at `path`: no suffix, or a trailing slash."""
+    return str(path).endswith(("/", "\\")) or not Path(path).suffix
+
+
 def write_log(
     path: str | Path,
     streams: Sequence[Stream],
@@ -147,14 +152,13 @@ def write_log(
         OutputError: Unknown suffix, the path exists (without `overwrite`), two
             streams share a topic, or the output cannot be written.
     """
-    text = str(path)
     target = Path(path)
     topics = [s.topic for s in streams]
     if len(set(topics)) != len(topics):
         dupes = sorted({t for t in topics if topics.count(t) > 1})
         raise OutputError(f"streams share topics {dupes}; one stream per topic")
     suffix = target.suffix.lower()
-    if text.endswith(("/", "\\")) or not suffix:
+    if names_a_bag_folder(path):
         from cfest.logs.rosbag2_log import write_ros2
 
         write_ros2(target, streams, storage=storage, overwrite=overwrite)
