@@ -88,7 +88,8 @@ def align(log: RawLog, config: RobotConfig, joint_names: Sequence[str]) -> Signa
     Args:
         log: A log read with at least the config's topics (`cfest.logs.config_topics`).
         config: The robot config: topics, joint map, time source, max gap.
-        joint_names: The model's actuated joints (URDF names), in model order.
+        joint_names: The model's actuated joints (URDF names), in model order
+            (a string: one joint).
 
     Raises:
         TopicNotFound: A mapped topic is absent.
@@ -97,7 +98,7 @@ def align(log: RawLog, config: RobotConfig, joint_names: Sequence[str]) -> Signa
         ConfigError: Contact switches are mapped for some contacts only, or a
             Float64MultiArray command has no ``topics.command_joints``.
     """
-    joints = tuple(joint_names)
+    joints = (joint_names,) if isinstance(joint_names, str) else tuple(joint_names)
     roles = {r.topic: r for r in topic_roles(config)}
     streams = {t: _stream(log, t, r.types, r.role) for t, r in roles.items()}
     js = streams[config.topics.joint_states]

@@ -55,3 +55,15 @@ def closest(word: str, choices: Iterable[str]) -> str:
     """A ``"; did you mean 'x'?"`` suffix naming the closest choice, or ``""``."""
     match = difflib.get_close_matches(word, list(choices), n=1, cutoff=0.5)
     return f"; did you mean '{match[0]}'?" if match else ""
+
+
+def check_choice(name: str, value: object, choices: Iterable[str]) -> None:
+    """Refuse a `value` of option `name` that is none of `choices`, naming the closest.
+
+    Raises:
+        UsageError: `value` is not one of `choices`.
+    """
+    choices = tuple(choices)
+    if value not in choices:
+        hint = closest(value, choices) if isinstance(value, str) else ""
+        raise UsageError(f"{name} {value!r} is not one of {', '.join(choices)}{hint}")

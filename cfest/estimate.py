@@ -34,7 +34,7 @@ import pinocchio as pin
 from cfest.base_dynamics import base_rows, body_table
 from cfest.contact_kinematics import ContactKinematics, contact_kinematics
 from cfest.contact_state import contact_patterns, touchdown_windows
-from cfest.errors import DataError, UsageError
+from cfest.errors import DataError, check_choice
 from cfest.forces import ForceEstimate
 from cfest.model import RobotModel
 from cfest.oracle import ContactSpaceTerms, contact_space_terms, joint_partition
@@ -155,8 +155,7 @@ def _check_inputs(
         raise DataError(f"contact has shape {contact.shape}, expected ({t}, {c})")
     if swing.shape != (t, j):
         raise DataError(f"swing_acceleration has shape {swing.shape}, expected ({t}, {j})")
-    if split not in SPLITS:
-        raise UsageError(f"split '{split}' is not one of {', '.join(SPLITS)}")
+    check_choice("split", split, SPLITS)
     n = robot.n_base
     named = (
         ("state.q", state.q),

@@ -17,13 +17,14 @@ constraint holds at that point. See `contact_point_kinematics`.
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass
 from functools import cached_property
 
 import numpy as np
 import pinocchio as pin
 
-from cfest.config import RobotConfig
+from cfest.config import RobotConfig, load_config
 from cfest.errors import ConfigError, ModelMismatch, closest
 from cfest.world_kinematics import KinematicTree, kinematic_tree
 
@@ -159,13 +160,19 @@ def columns(idx: np.ndarray) -> slice | np.ndarray:
     return idx
 
 
-def load_model(config: RobotConfig) -> RobotModel:
+def load_model(config: RobotConfig | str | os.PathLike[str]) -> RobotModel:
     """Build the `RobotModel` a config describes.
 
+    Args:
+        config: The config, or the path of its ``robot.toml`` or of the folder
+            holding it (read with `cfest.config.load_config`).
+
     Raises:
-        ConfigError: The URDF does not parse.
+        ConfigError: The config or the URDF does not parse.
         ModelMismatch: A frame, joint or base the config names is not in the URDF.
     """
+    if not isinstance(config, RobotConfig):
+        config = load_config(config)
     model = _build_pinocchio(config)
     n_base, nq_base = _base_dims(config, model)
     names, idx_q, idx_v = _actuated_joints(config, model, n_base)

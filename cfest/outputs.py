@@ -21,7 +21,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from cfest.errors import OutputError, UsageError
+from cfest.errors import LogFormatError, OutputError, UsageError
 from cfest.forces import ForceEstimate
 from cfest.logs.atomic import atomic_output
 
@@ -104,8 +104,9 @@ def segment_spans(segments: np.ndarray | None, stamp_ns: np.ndarray) -> list[dic
     ]
 
 
-def write_table(path: Path, result: Any, overwrite: bool = False) -> None:
+def write_table(path: str | Path, result: Any, overwrite: bool = False) -> None:
     """Write the estimate of an `EstimateResult` as Parquet or CSV (by suffix)."""
+    path = Path(path)
     kind = table_format(path)
     meta = json.dumps(estimate_metadata(result), sort_keys=True)
     if kind == "parquet":
@@ -148,12 +149,33 @@ def _arrow_array(values: np.ndarray, kind: Any) -> Any:
     return pa.Array.from_buffers(kind, len(values), [None, pa.py_buffer(data)])
 
 
-def read_table_metadata(path: Path) -> dict[str, Any]:
-    """The metadata `write_table` stored with a Parquet table."""
+def read_table_metadata(path: str | Path) -> dict[str, Any]:
+    """The metadata `write_table` stored with a table: in a Parquet file's schema,
+    or in the ``<name>.meta.json`` beside a CSV file.
+
+    Raises:
+        UsageError: The suffix is neither .parquet nor .csv.
+        LogFormatError: The file is missing, or holds no cfest metadata.
+    """
+    import pyarrow as pa
     import pyarrow.parquet as pq
 
-    schema = pq.read_schema(path)
-    return json.loads(schema.metadata[b"cfest"])
+    path = Path(path)
+    kind = table_format(path)
+    if kind == "csv":
+        path = path.with_name(path.name.removesuffix(path.suffix) + ".meta.json")
+    expected = "a table written by cfest estimate"
+    try:
+        if kind == "csv":
+            return json.loads(path.read_text())
+        stored = (pq.read_schema(path).metadata or {}).get(b"cfest")
+    except FileNotFoundError:
+        raise LogFormatError(f"'{path}' does not exist; expected {expected}") from None
+    except (OSError, ValueError, pa.ArrowException) as err:
+        raise LogFormatError(f"'{path}' cannot be read ({err}); expected {expected}") from None
+    if stored is None:
+        raise LogFormatError(f"'{path}' holds no cfest metadata; expected {expected}")
+    return json.loads(stored)
 
 
 def _write(path: Path, overwrite: bool, write: Callable[[Path], object]) -> None:

@@ -9,7 +9,7 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Literal
+from typing import Literal, get_args
 
 import numpy as np
 
@@ -22,7 +22,7 @@ from cfest.contact_state import (
     refine_contact,
     touchdown_windows,
 )
-from cfest.errors import DataError, UsageError
+from cfest.errors import DataError, UsageError, check_choice
 from cfest.forces import ForceEstimate
 from cfest.logs import config_topics, read_log
 from cfest.model import RobotModel
@@ -33,6 +33,9 @@ from cfest.state import RobotState
 from cfest.timerange import check_contacts, crop_signals, select_contacts
 
 Method = Literal["paper", "torque", "momentum"]
+SwingSource = Literal["reference", "measured", "fused"]
+ContactSource = Literal["auto", "switch", "detect"]
+Split = Literal["min_norm", "qp"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -51,7 +54,7 @@ class EstimateOptions:
         split: Per-contact split where forces are not observable: ``min_norm`` or ``qp``.
         start_s: Start of the time range, seconds from the log's start.
         end_s: End of the time range, seconds from the log's start.
-        contacts: Contacts to report (None: all).
+        contacts: Contacts to report (None: all; a string: one contact).
         contact_source: ``auto`` (switches when logged, else detected), ``switch`` or ``detect``.
         salvage: Recover the readable prefix of a truncated log.
         references: Also read the channels the estimate does not use but scores
@@ -60,21 +63,31 @@ class EstimateOptions:
     """
 
     method: Method = "paper"
-    swing_acc: Literal["reference", "measured", "fused"] = "reference"
-    split: Literal["min_norm", "qp"] = "min_norm"
+    swing_acc: SwingSource = "reference"
+    split: Split = "min_norm"
     start_s: float | None = None
     end_s: float | None = None
     contacts: tuple[str, ...] | None = None
-    contact_source: Literal["auto", "switch", "detect"] = "auto"
+    contact_source: ContactSource = "auto"
     salvage: bool = False
     references: bool = True
 
     def __post_init__(self) -> None:
-        """Check the time range before any log is read: a long log takes seconds to read.
+        """Check the options before any log is read: a long log takes seconds to read.
+
+        `contacts` is stored as a tuple: a list gives its names, a string one name.
 
         Raises:
-            UsageError: A bound is not a finite number, or the start is not before the end.
+            UsageError: A choice is none of its kind's, a bound is not a finite
+                number, or the start is not before the end.
         """
+        check_choice("method", self.method, get_args(Method))
+        check_choice("swing_acc", self.swing_acc, get_args(SwingSource))
+        check_choice("split", self.split, get_args(Split))
+        check_choice("contact_source", self.contact_source, get_args(ContactSource))
+        if self.contacts is not None:
+            names = (self.contacts,) if isinstance(self.contacts, str) else tuple(self.contacts)
+            object.__setattr__(self, "contacts", names)
         for name, value in (("--start", self.start_s), ("--end", self.end_s)):
             if value is not None and not math.isfinite(value):
                 raise UsageError(

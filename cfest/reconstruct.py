@@ -32,7 +32,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import asdict, dataclass, replace
-from typing import Literal
+from typing import Literal, get_args
 
 import numpy as np
 
@@ -43,7 +43,7 @@ from cfest.base_motion import (
     fixed_attitude,
     imu_to_base_acceleration,
 )
-from cfest.errors import DataError
+from cfest.errors import DataError, check_choice
 from cfest.joint_motion import JointMotion, joint_motion, touchdown_cuts
 from cfest.leg_odometry import base_position, fuse_linear, leg_odometry
 from cfest.model import RobotModel, columns
@@ -54,6 +54,9 @@ from cfest.state import RobotState
 MIN_SEGMENT_SAMPLES = 100
 MIN_POSITION_NOISE = 1e-7  # floor on the joint position noise std [rad]
 DEFAULT_POSITION_NOISE = 1e-5  # without encoder_bits or a figure [rad]
+
+JointModel = Literal["constant_acceleration", "constant_jerk"]
+VelocityConvention = Literal["instant", "interval"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -137,8 +140,8 @@ def reconstruct_state(
     touchdown_s: float | None = None,
     joint_snap_noise: float | None = None,
     joint_acceleration_snap_noise: float | None = None,
-    joint_model: Literal["constant_acceleration", "constant_jerk"] = "constant_acceleration",
-    velocity_convention: Literal["instant", "interval"] = "instant",
+    joint_model: JointModel = "constant_acceleration",
+    velocity_convention: VelocityConvention = "instant",
     recycle: RobotState | None = None,
 ) -> RobotState:
     """Joint and base positions, velocities and accelerations at every sample.
@@ -170,9 +173,12 @@ def reconstruct_state(
         The state, in pinocchio's conventions (`cfest.state.RobotState`).
 
     Raises:
+        UsageError: `joint_model` or `velocity_convention` is none of its choices.
         DataError: NaN samples, a wrong contact shape, a missing IMU, or no
             segment long enough.
     """
+    check_choice("joint_model", joint_model, get_args(JointModel))
+    check_choice("velocity_convention", velocity_convention, get_args(VelocityConvention))
     contact = _check_inputs(signals, robot, contact)
     noise = noise_figures(
         robot,

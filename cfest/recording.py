@@ -22,6 +22,7 @@ and renamed into place, so a failed run leaves no partial .rrd behind.
 
 from __future__ import annotations
 
+import math
 import subprocess
 import sys
 from pathlib import Path
@@ -29,7 +30,7 @@ from pathlib import Path
 import numpy as np
 import rerun as rr
 
-from cfest.errors import DataError, OutputError
+from cfest.errors import DataError, OutputError, UsageError
 from cfest.logs.atomic import atomic_output
 from cfest.pipeline import EstimateResult
 from cfest.recording_blueprint import default_blueprint
@@ -70,11 +71,14 @@ def write_recording(
             draws every sample. Plots always carry every sample.
 
     Raises:
+        UsageError: `scene_rate_hz` is not None and not a finite rate > 0.
         DataError: The signals, state and forces do not share one timeline.
         ModelMismatch: A force sensor's frame is not in the URDF.
         ConfigError: Rerun cannot read the robot's URDF.
         OutputError: The file cannot be written, or no viewer is found for `spawn`.
     """
+    if scene_rate_hz is not None and not (math.isfinite(scene_rate_hz) and scene_rate_hz > 0):
+        raise UsageError(f"scene_rate_hz {scene_rate_hz!r}: expected a rate > 0 in Hz, or None")
     path = Path(path)
     timeline = Timeline(_stamps(result))
     kin = scene_kinematics(

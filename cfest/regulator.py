@@ -30,10 +30,12 @@ with the commanded accelerations applied exactly, the force obeys eq. (33),
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
 
+from cfest.errors import UsageError
 from cfest.estimate import ContactSpaceTerms
 
 
@@ -202,6 +204,20 @@ class ForceRegulator:
     dt: float
     integral: np.ndarray = field(default_factory=lambda: np.zeros(0))
     _stance: tuple[int, ...] = ()
+
+    def __post_init__(self) -> None:
+        """Refuse a period or gains the control law cannot run with.
+
+        Raises:
+            UsageError: `dt` is not a finite positive period, or a gain is
+                negative or not finite.
+        """
+        if not (math.isfinite(self.dt) and self.dt > 0):
+            raise UsageError(f"dt {self.dt!r}: expected the control period in seconds, > 0")
+        for name in ("k_I", "k_theta"):
+            gain = np.asarray(getattr(self, name), dtype=float)
+            if not np.all(np.isfinite(gain) & (gain >= 0)):
+                raise UsageError(f"{name} {getattr(self, name)!r}: expected finite gains >= 0")
 
     def reset(self) -> None:
         """Forget the integral (at touchdown)."""

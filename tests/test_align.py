@@ -81,6 +81,12 @@ def test_joints_reordered_and_mapped(streams: list[Stream], config) -> None:  # 
     perm = [LOG_JOINTS.index(n) for n in ("l_hip", "left_knee", "right_hip", "right_knee")]
     assert np.array_equal(s.joint_position, js.fields["position"][:, perm])
     assert np.array_equal(s.stamp_ns, dejitter(js.header_stamp_ns)[0])
+    # A string names one model joint, not one per character.
+    with pytest.raises(
+        ModelMismatch,
+        match=r"model joints missing from the log: none; .*model joints: \['left_hip'\]$",
+    ):
+        align(raw_log(streams), config, "left_hip")
 
 
 def test_dejitter_puts_jittery_stamps_on_their_clock() -> None:

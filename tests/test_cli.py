@@ -327,3 +327,8 @@ def test_package_loads_its_modules_on_first_use() -> None:
         )
         == "True"
     )
+    # dir() lists the public names once each, not the package's own imports.
+    import cfest
+
+    listed = fresh_python("import cfest; cfest.load_model; print(' '.join(dir(cfest)))").split()
+    assert listed == sorted(["__version__", *cfest._HOME])

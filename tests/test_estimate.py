@@ -560,3 +560,30 @@ def test_stance_joint_accelerations_equal_pinv(robot: RobotModel) -> None:
     assert not bad[1::3].any()
     if not robot.contact_radius.any():  # a ball's ground point is off the straight leg's line
         assert bad[::3].all()
+
+
+@pytest.mark.parametrize(
+    ("given", "message"),
+    [
+        ({"method": "papers"}, r"method 'papers' is not one of paper, torque, momentum; did you mean 'paper'\?"),
+        ({"swing_acc": "fuse"}, r"swing_acc 'fuse' is not one of reference, measured, fused; did you mean 'fused'\?"),
+        ({"split": "minnorm"}, r"split 'minnorm' is not one of min_norm, qp; did you mean 'min_norm'\?"),
+        ({"contact_source": "switches"}, r"contact_source 'switches' is not one of auto, switch, detect; did you mean 'switch'\?"),
+    ],
+)  # fmt: skip
+def test_estimate_options_refuse_what_would_run_as_another_choice(given, message) -> None:
+    """A misspelt option fails where it is made: run_estimate would have taken its else branch
+    (a mistyped method ran the momentum baseline, a mistyped swing_acc the references)."""
+    from cfest.pipeline import EstimateOptions
+
+    with pytest.raises(UsageError, match=f"^{message}$"):
+        EstimateOptions(**given)
+
+
+def test_estimate_options_take_a_list_or_a_string_of_contacts() -> None:
+    """A string is one contact, not one per letter (which --contacts then refused as 'l')."""
+    from cfest.pipeline import EstimateOptions
+
+    assert EstimateOptions(contacts=["left", "right"]).contacts == ("left", "right")
+    assert EstimateOptions(contacts="left_foot").contacts == ("left_foot",)
+    assert EstimateOptions().contacts is None

@@ -118,6 +118,11 @@ def test_read_requested_topics_only(written: dict[str, Path]) -> None:
     log = read_log(written["mcap"], ["/imu/data"])
     assert list(log.streams) == ["/imu/data"]
     assert "/joint_states" in log.topics
+    # A string is one topic, not one per character.
+    assert list(read_log(written["mcap"], "/imu/data", optional="/joint_states").streams) == [
+        "/imu/data",
+        "/joint_states",
+    ]
 
 
 def _raw(stream: Stream, encoding: str, rows: Sequence[np.ndarray] | None = None) -> RawMessages:

@@ -8,7 +8,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from cfest.config import parse_config
+from cfest.config import load_config, parse_config
 from cfest.errors import ConfigError, ModelMismatch
 from cfest.model import contact_point_kinematics, load_model
 
@@ -45,6 +45,19 @@ def test_free_flyer_model(tmp_path: Path) -> None:
     assert 2.0 < robot.mass < 3.0
     assert [len(idx) for idx in robot.contact_joint_v] == [3, 3, 3, 3]
     np.testing.assert_array_equal(robot.contact_joint_v[0], [6, 7, 8])
+
+
+def test_load_model_takes_a_config_path() -> None:
+    """A robot.toml or its folder builds the same model as the parsed config."""
+    folder = Path(__file__).parents[1] / "robots" / "planar_biped"
+    parsed = load_model(load_config(folder))
+    for given in (folder, str(folder / "robot.toml")):
+        robot = load_model(given)
+        assert robot.config == parsed.config
+        assert robot.joint_names == parsed.joint_names
+        assert robot.mass == pytest.approx(parsed.mass, rel=0, abs=0)
+    with pytest.raises(ConfigError, match=r"robot config '.*nope' does not exist"):
+        load_model(folder.parent / "nope")
 
 
 def test_base_link_must_be_root(tmp_path: Path) -> None:

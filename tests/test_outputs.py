@@ -11,7 +11,7 @@ import pytest
 from conftest import BIPED
 
 from cfest.config import load_config
-from cfest.errors import OutputError, UsageError
+from cfest.errors import LogFormatError, OutputError, UsageError
 from cfest.logs import read_log
 from cfest.model import load_model
 from cfest.outputs import read_table_metadata, table_format, write_forces_mcap, write_table
@@ -64,13 +64,38 @@ def test_parquet_columns_equal_the_arrays(
 
 
 def test_csv_table_and_sidecar(result, tmp_path: Path) -> None:
-    """The CSV has the same columns as Parquet; the metadata goes to <name>.meta.json."""
+    """The CSV has the same columns as Parquet; the metadata goes to <name>.meta.json,
+    which read_table_metadata reads for the CSV. A path may be a string."""
     path = tmp_path / "est.csv"
-    write_table(path, result)
+    write_table(str(path), result)
     table = pd.read_csv(path)
     assert table.shape[0] == len(result.forces)
     np.testing.assert_allclose(table["total_fz"], result.forces.total_force_world[:, 2], rtol=1e-8)
     assert json.loads((tmp_path / "est.meta.json").read_text())["split"] == "min_norm"
+    meta = read_table_metadata(str(path))
+    assert meta["split"] == "min_norm" and meta["robot"] == "planar_biped"
+
+
+def test_table_metadata_of_what_is_not_a_cfest_table(tmp_path: Path) -> None:
+    """A missing file, a file that is not Parquet and a Parquet file cfest did not
+    write are errors that say what was expected."""
+    expected = "expected a table written by cfest estimate$"
+    with pytest.raises(LogFormatError, match=r"'.*gone.parquet' does not exist; " + expected):
+        read_table_metadata(tmp_path / "gone.parquet")
+    with pytest.raises(LogFormatError, match=r"'.*gone.meta.json' does not exist"):
+        read_table_metadata(tmp_path / "gone.csv")
+    (tmp_path / "text.parquet").write_text("stamp_ns,total_fz\n")
+    with pytest.raises(
+        LogFormatError, match=r"'.*text.parquet' cannot be read \(.*\); " + expected
+    ):
+        read_table_metadata(tmp_path / "text.parquet")
+    pd.DataFrame({"a": [1.0]}).to_parquet(tmp_path / "other.parquet", index=False)
+    with pytest.raises(
+        LogFormatError, match=r"'.*other.parquet' holds no cfest metadata; " + expected
+    ):
+        read_table_metadata(tmp_path / "other.parquet")
+    with pytest.raises(UsageError, match=r"unknown table suffix '.mcap'"):
+        read_table_metadata(tmp_path / "est.mcap")
 
 
 def test_mcap_overlay_reads_back(result, tmp_path: Path) -> None:

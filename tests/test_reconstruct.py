@@ -10,7 +10,7 @@ import pinocchio as pin
 import pytest
 
 from cfest.config import parse_config
-from cfest.errors import DataError, ModelMismatch
+from cfest.errors import DataError, ModelMismatch, UsageError
 from cfest.model import load_model
 from cfest.reconstruct import MIN_SEGMENT_SAMPLES, reconstruct_state
 from cfest.signals import SignalSet
@@ -259,6 +259,21 @@ def test_bad_inputs_are_refused(tiny):
         reconstruct_state(replace(signals, imu_linear_acceleration=None), robot, contact)
     with pytest.raises(DataError, match=r"contact has shape \(4000, 1\), expected \(4000, 2\)"):
         reconstruct_state(signals, robot, contact[:, :1])
+
+
+def test_a_mistyped_choice_is_refused(tiny):
+    """A misspelt model or convention is an error, not silently the other choice."""
+    robot, signals, contact, _ = tiny
+    with pytest.raises(
+        UsageError,
+        match=r"^joint_model 'constant_jerks' is not one of constant_acceleration, "
+        r"constant_jerk; did you mean 'constant_jerk'\?$",
+    ):
+        reconstruct_state(signals, robot, contact, joint_model="constant_jerks")
+    with pytest.raises(
+        UsageError, match=r"^velocity_convention 'intervals' is not one of instant, interval;"
+    ):
+        reconstruct_state(signals, robot, contact, velocity_convention="intervals")
 
 
 def test_rotating_planar_base_is_refused(tmp_path):

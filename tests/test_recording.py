@@ -13,7 +13,7 @@ from rerun.chunk import RrdReader
 
 from cfest import recording, recording_series
 from cfest.config import load_config, parse_config
-from cfest.errors import DataError, OutputError
+from cfest.errors import DataError, OutputError, UsageError
 from cfest.forces import ForceEstimate
 from cfest.model import RobotModel, load_model
 from cfest.pipeline import EstimateResult
@@ -349,6 +349,16 @@ def test_every_sample_when_asked(tmp_path: Path, result: EstimateResult) -> None
     path = tmp_path / "all.rrd"
     write_recording(path, result, scene_rate_hz=None)
     assert temporal(path, "/world/robot_transforms/left_hip").num_rows == T
+
+
+@pytest.mark.parametrize("rate", [0.0, -50.0, float("nan")])
+def test_a_scene_rate_that_is_no_rate_is_refused(
+    tmp_path: Path, result: EstimateResult, rate: float
+) -> None:
+    """A NaN rate was a ValueError traceback; 0 and negative rates silently drew every sample."""
+    with pytest.raises(UsageError, match=r"^scene_rate_hz .*: expected a rate > 0 in Hz, or None$"):
+        write_recording(tmp_path / "x.rrd", result, scene_rate_hz=rate)
+    assert list(tmp_path.iterdir()) == []
 
 
 def test_failed_write_leaves_nothing(

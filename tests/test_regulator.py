@@ -8,6 +8,7 @@ import pytest
 from test_model import solo_config
 
 from cfest.config import parse_config
+from cfest.errors import UsageError
 from cfest.estimate import contact_space_terms, joint_partition
 from cfest.model import contact_point_kinematics, load_model
 from cfest.regulator import (
@@ -106,3 +107,19 @@ def test_regulator_integral_accumulates_and_resets(solo) -> None:
     np.testing.assert_allclose(regulator.integral, expected, atol=1e-12)
     regulator.step(contact_space_terms(solo, q, np.zeros(solo.nv), (1,)), (1,), f_d, f_d, *args)
     np.testing.assert_allclose(regulator.integral, 0.0, atol=1e-12)
+
+
+@pytest.mark.parametrize(
+    ("gains", "message"),
+    [
+        ({"k_I": 20.0, "k_theta": 1.0, "dt": -0.001}, r"dt -0.001: expected the control period in seconds, > 0"),
+        ({"k_I": 20.0, "k_theta": 1.0, "dt": float("nan")}, r"dt nan: expected the control period"),
+        ({"k_I": float("nan"), "k_theta": 1.0, "dt": 0.001}, r"k_I nan: expected finite gains >= 0"),
+        ({"k_I": np.array([20.0, -1.0]), "k_theta": 1.0, "dt": 0.001}, r"k_I array\(\[20., -1.\]\): expected finite gains >= 0"),
+        ({"k_I": 20.0, "k_theta": -1.0, "dt": 0.001}, r"k_theta -1.0: expected finite gains >= 0"),
+    ],
+)  # fmt: skip
+def test_regulator_refuses_gains_it_cannot_run_with(gains, message) -> None:
+    """A negative or NaN period or gain would run and command nonsense; it is refused at once."""
+    with pytest.raises(UsageError, match=f"^{message}"):
+        ForceRegulator(**gains)

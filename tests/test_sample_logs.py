@@ -61,3 +61,21 @@ def test_sample_jog_meets_the_estimator_targets(name: str) -> None:
                 flat[f"{target}.{axis}.rmse_pct"],
             )
             assert flat[f"{target}.{axis}.max_abs_pct"] <= 2.5, (target, axis)
+
+
+def test_the_readme_library_example_runs(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The README's "As a library" code runs as printed (from the repository's root) and
+    writes the table it says, with the estimate's total force in it."""
+    import pandas as pd
+
+    readme = (SAMPLES.parent / "README.md").read_text()
+    code = re.search(r"## As a library\n+```python\n(.*?)```", readme, re.S).group(1)
+    code = code.replace('"jog.parquet"', repr(str(tmp_path / "jog.parquet")))
+    monkeypatch.chdir(SAMPLES.parent)
+    scope: dict = {}
+    exec(compile(code, "README.md", "exec"), scope)
+    table = pd.read_parquet(tmp_path / "jog.parquet")
+    assert len(table) == len(scope["result"].forces) == 6000
+    assert table["total_fz"].to_numpy() == pytest.approx(
+        scope["result"].forces.total_force_world[:, 2], abs=0
+    )

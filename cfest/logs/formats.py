@@ -103,7 +103,8 @@ def read_log(
 
     Args:
         path: An MCAP file, a ROS 1 bag, a ROS 2 bag directory or a CSV file.
-        topics: Topics to decode; None decodes every topic of a supported type.
+        topics: Topics to decode (a string: one topic); None decodes every
+            topic of a supported type.
         optional: More topics to decode when the log has them (with `topics`).
         salvage: For a truncated MCAP file, keep the messages before the damage
             (`RawLog.salvaged` says what was recovered) instead of failing.
@@ -115,6 +116,7 @@ def read_log(
         DataError: A requested topic cannot be decoded.
     """
     kind, target = log_kind(Path(path))
+    topics, optional = ([t] if isinstance(t, str) else t for t in (topics, optional))
     requested = None if topics is None else TopicRequest(list(topics), list(optional))
     if kind == "csv":
         from cfest.logs.csv_log import read_csv_log
