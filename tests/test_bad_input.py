@@ -218,6 +218,19 @@ def _csv(column: str, change: Callable[[list[str]], list[str]]) -> Build:
     return lambda base, d: estimate(csv_edit(base.log("csv"), d / "log.csv", column, change), d)
 
 
+def _csv_text(change: Callable[[str], str]) -> Build:
+    def build(base: Base, d: Path) -> list[str]:
+        (d / "log.csv").write_text(change(base.log("csv").read_text()))
+        return estimate(d / "log.csv", d)
+
+    return build
+
+
+def _add_column(text: str, name: str) -> str:
+    header, *rows = text.splitlines()
+    return "\n".join([f"{header},{name}", *(f"{row},0" for row in rows)]) + "\n"
+
+
 def _robot(edit: Callable[[str], str], urdf: Callable[[str], str] | None = None) -> Build:
     return lambda base, d: estimate(base.log("mcap"), d, robot=robot_copy(d, edit, urdf))
 
@@ -340,7 +353,8 @@ CASES = [
     Case("csv_missing_column", _csv("/imu/data/angular_velocity/y", lambda cells: []), 1,
          r"log\.csv: .*'/imu/data' lacks column\(s\) /imu/data/angular_velocity/y"),
     Case("csv_non_numeric_column", _csv("/joint_states/left_knee/position", lambda cells: ["abc" if c else c for c in cells]), 1,
-         r"log\.csv: .*/joint_states/left_knee/position.*'abc'"),
+         r"log\.csv: column '/joint_states/left_knee/position' is not numeric: line \d+ holds 'abc'; "
+         r"expected a number or an empty cell$"),
     Case("csv_bad_time", _csv("__time", lambda cells: [c if i != 7 else "soon" for i, c in enumerate(cells)]), 1,
          r"log\.csv: time 'soon' \(row 8\) is not a number of seconds"),
     Case("csv_time_out_of_range", _csv("__time", lambda cells: [c if i != 7 else "17000000000.5" for i, c in enumerate(cells)]), 1,
@@ -349,6 +363,16 @@ CASES = [
     Case("fuzz_csv_header_stamp_overflow", _csv("/imu/data/header/stamp", lambda cells: ["1" + c if c else c for c in cells]), 1,
          r"log\.csv: time '11767225600\.000000000' \(row 1\) is out of range"),
     Case("csv_without_time", _csv("__time", lambda cells: []), 1, r"log\.csv: no '__time' column"),
+    # Was an unexpected KeyError from the CSV reader.
+    Case("csv_column_twice", _csv_text(lambda text: _add_column(text, "/imu/data/angular_velocity/y")), 1,
+         r"log\.csv: column '/imu/data/angular_velocity/y' appears 2 times in the header; "
+         r"expected one column per signal$"),
+    # A spreadsheet's byte-order mark had hidden the '__time' column.
+    Case("csv_with_byte_order_mark", _csv_text(lambda text: "\ufeff" + text), 0, None),
+    # A spreadsheet's export: the whole header was one column, printed in full.
+    Case("csv_semicolon_separated", _csv_text(lambda text: text.replace(",", ";")), 1,
+         r"log\.csv: the header is one column separated by ';'; cfest reads comma-separated CSV "
+         r"\(PlotJuggler's export\), with a '__time' column$"),
     # Robot configs and models.
     Case("urdf_does_not_parse", _robot(lambda t: t, urdf=lambda u: u[: len(u) // 2]), 2,
          r"robot\.toml: URDF '.*planar_biped\.urdf' does not parse: not well-formed XML \(.*line \d+, column \d+\)"),

@@ -101,9 +101,21 @@ def present_rows(table: pa.Table, columns: list[str]) -> np.ndarray:
 def _numbers(table: pa.Table, column: str, source: str) -> np.ndarray:
     try:
         values = pc.cast(table.column(column), pa.float64())
-    except (pa.ArrowInvalid, pa.ArrowNotImplementedError) as err:
-        raise DataError(f"{source}: column '{column}' is not numeric: {err}") from err
+    except (pa.ArrowInvalid, pa.ArrowNotImplementedError):
+        raise DataError(
+            f"{source}: column '{column}' is not numeric: {_not_a_number(table, column)}"
+        ) from None
     return np.asarray(values.to_numpy(zero_copy_only=False), dtype=np.float64)
+
+
+def _not_a_number(table: pa.Table, column: str) -> str:
+    """Where a column that does not cast to numbers holds its first non-number."""
+    for row, value in enumerate(table.column(column).to_pylist()):
+        try:
+            float(value if value is not None else "nan")
+        except (TypeError, ValueError):
+            return f"line {row + 2} holds {str(value)[:40]!r}; expected a number or an empty cell"
+    return "expected numbers"
 
 
 def _first_text(table: pa.Table, column: str | None, rows: np.ndarray) -> str:

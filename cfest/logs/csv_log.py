@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import csv
 import itertools
+from collections import Counter
 from collections.abc import Sequence
 from pathlib import Path
 from typing import BinaryIO
@@ -81,8 +82,8 @@ def read_csv_log(path: Path, requested: Sequence[str] | None) -> RawLog:
 
 
 def _header(path: Path) -> list[str]:
-    try:
-        with path.open("r", newline="", encoding="utf-8") as f:
+    try:  # utf-8-sig: spreadsheet programs start their CSV with a byte-order mark
+        with path.open("r", newline="", encoding="utf-8-sig") as f:
             header = next(csv.reader(f), None)
     except (OSError, UnicodeDecodeError, csv.Error) as err:
         raise LogFormatError(f"{path}: cannot read as CSV: {err}") from err
@@ -90,12 +91,29 @@ def _header(path: Path) -> list[str]:
         raise LogFormatError(
             f"{path}: empty file; expected a CSV log with a header row and a '{schema.TIME}' column"
         )
+    if len(header) == 1:
+        separator = next((s for s in (";", "\t", "|") if s in header[0]), None)
+        if separator is not None:
+            raise LogFormatError(
+                f"{path}: the header is one column separated by {separator!r}; cfest reads "
+                f"comma-separated CSV (PlotJuggler's export), with a '{schema.TIME}' column"
+            )
     if schema.TIME not in header:
-        shown = ", ".join(header[:12]) + (", ..." if len(header) > 12 else "")
+        shown = ", ".join(_short(c) for c in header[:12]) + (", ..." if len(header) > 12 else "")
         raise LogFormatError(
             f"{path}: no '{schema.TIME}' column (time in seconds); columns: {shown}"
         )
+    twice = next((c for c, n in Counter(header).items() if n > 1), None)
+    if twice is not None:
+        raise LogFormatError(
+            f"{path}: column '{_short(twice)}' appears {header.count(twice)} times in the header; "
+            "expected one column per signal"
+        )
     return header
+
+
+def _short(column: str, width: int = 60) -> str:
+    return column if len(column) <= width else column[: width - 3] + "..."
 
 
 def _read_table(path: Path, columns: list[str]) -> pa.Table:
