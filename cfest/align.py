@@ -12,6 +12,10 @@ Policy, applied to every stream the config maps (counts go to its `StreamReport`
    (`TimelineReport.non_finite`): in the joint-state stream those with a
    non-finite joint position, in other continuous streams those with any
    non-finite value. A stretch of them is a gap like any other (rule 5).
+   An IMU orientation of (0, 0, 0, 0), which a driver without an orientation
+   estimate may publish instead of REP 145's ``orientation_covariance[0] =
+   -1``, is absent: in every message, the IMU has no orientation; in some,
+   those messages are dropped as if NaN (`TimelineReport.zero_orientation`).
 5. **Timeline**: the joint-state stamps left.
 6. **Gaps**: a joint-state interval longer than ``windows.max_gap_s`` splits
    the timeline into ``segments`` ((S, 2) start/stop sample indices, stop
@@ -51,7 +55,14 @@ from typing import Any
 
 import numpy as np
 
-from cfest.align_clean import MIN_DEJITTER_RUN, CleanStream, TimelineReport, clean_stream, dejitter
+from cfest.align_clean import (
+    MIN_DEJITTER_RUN,
+    CleanStream,
+    TimelineReport,
+    clean_stream,
+    dejitter,
+    without_zero_orientation,
+)
 from cfest.align_fields import at_timeline, commands, contacts, efforts, imu, joint_order, truth
 from cfest.align_resample import Resampler, gap_mask
 from cfest.config import RobotConfig
@@ -101,11 +112,18 @@ def align(log: RawLog, config: RobotConfig, joint_names: Sequence[str]) -> Signa
     joints = (joint_names,) if isinstance(joint_names, str) else tuple(joint_names)
     roles = {r.topic: r for r in topic_roles(config)}
     streams = {t: _stream(log, t, r.types, r.role) for t, r in roles.items()}
+    imu_topic, zeros = config.topics.imu, 0
+    if imu_topic is not None:
+        streams[imu_topic], zeros = without_zero_orientation(streams[imu_topic])
     js = streams[config.topics.joint_states]
     if "position" not in js.fields:
         raise DataError(f"topic '{js.topic}' carries no joint positions")
     with ThreadPoolExecutor(_workers()) as pool:
         cleaned = _clean_all(streams, js.topic, config, pool)
+        if zeros:
+            imu_clean = cleaned[imu_topic]
+            report = dataclasses.replace(imu_clean.report, zero_orientation=zeros)
+            cleaned[imu_topic] = dataclasses.replace(imu_clean, report=report)
         timeline = cleaned[js.topic]
         order = joint_order(js.topic, js.names, joints, config)
         others = [c for tp, c in cleaned.items() if tp != js.topic]
@@ -120,9 +138,12 @@ def align(log: RawLog, config: RobotConfig, joint_names: Sequence[str]) -> Signa
         position = at_timeline(timeline, keep, "position", order)
         if len(t) < 2:
             non_finite = getattr(timeline.report, "non_finite", 0)
+            repeated = timeline.report.duplicates
             raise DataError(
                 f"topic '{js.topic}' has {len(t)} usable samples of {timeline.report.count} "
-                f"({non_finite} with NaN/Inf positions); at least 2 are needed"
+                f"({non_finite} with NaN/Inf positions"
+                + (f", {repeated} repeating an earlier stamp" if repeated else "")
+                + "); at least 2 are needed"
             )
         signals = _resampled(config, cleaned, (timeline, keep, order), t, joints, pool)
     report = dataclasses.replace(timeline.report, isolated=isolated)
@@ -248,8 +269,17 @@ def alignment_notes(signals: SignalSet) -> list[str]:
             parts.append(f"{report.duplicates} duplicate stamps dropped")
         if report.out_of_order:
             parts.append(f"{report.out_of_order} out-of-order messages sorted")
-        if getattr(report, "non_finite", 0):
-            parts.append(f"{report.non_finite} rows with NaN/Inf dropped")  # type: ignore[attr-defined]
+        zeros = getattr(report, "zero_orientation", 0)
+        if zeros == report.count:
+            parts.append(
+                "orientation (0, 0, 0, 0) in every message: taken as not logged (REP 145 marks "
+                "that with orientation_covariance[0] = -1)"
+            )
+        elif zeros:
+            parts.append(f"{zeros} messages with orientation (0, 0, 0, 0) dropped")
+        non_finite = getattr(report, "non_finite", 0) - (zeros if zeros < report.count else 0)
+        if non_finite:
+            parts.append(f"{non_finite} rows with NaN/Inf dropped")
         if getattr(report, "isolated", 0):
             parts.append(
                 f"{report.isolated} lone sample(s) dropped (wild stamps: farther than "  # type: ignore[attr-defined]

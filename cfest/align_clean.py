@@ -10,6 +10,7 @@ copy: its rows are the messages themselves (`CleanStream.rows` is None).
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -28,12 +29,16 @@ class TimelineReport(StreamReport):
     """A stream's report as aligned, with the messages dropped for NaN/Inf values.
 
     Attributes:
-        non_finite: Messages dropped for a NaN or Inf (rule 4).
+        non_finite: Messages dropped for a NaN or Inf (rule 4), those of
+            `zero_orientation` included.
         isolated: Lone joint-state samples dropped (rule 6; joint-state stream only).
+        zero_orientation: IMU messages whose orientation is (0, 0, 0, 0) (rule 4):
+            all of them (`count`) when the IMU has no orientation.
     """
 
     non_finite: int = 0
     isolated: int = 0
+    zero_orientation: int = 0
 
 
 @dataclass(frozen=True, slots=True)
@@ -153,6 +158,29 @@ def _fit_line(run: np.ndarray, tolerance: float, out: np.ndarray) -> bool:
             return False
         out[k] = run[0] + k * step + np.int64(np.round(line))
     return True
+
+
+def without_zero_orientation(stream: Stream) -> tuple[Stream, int]:
+    """The stream with its (0, 0, 0, 0) orientations absent, and how many there were.
+
+    A driver without an orientation estimate may publish zeros instead of REP
+    145's ``orientation_covariance[0] = -1``. In every message, the field is
+    dropped: the IMU has no orientation. In some, those orientations become
+    NaN, so that rule 4 drops their messages.
+    """
+    orientation = stream.fields.get("orientation")
+    if orientation is None:
+        return stream, 0
+    zero = ~np.any(np.asarray(orientation) != 0, axis=1)
+    count = int(zero.sum())
+    if count == 0:
+        return stream, 0
+    fields = dict(stream.fields)
+    if count == len(zero):
+        del fields["orientation"]
+    else:
+        fields["orientation"] = np.where(zero[:, None], np.nan, orientation)
+    return dataclasses.replace(stream, fields=fields), count
 
 
 def clean_stream(

@@ -16,7 +16,7 @@ from conftest import (
     robot_config,
 )
 
-from cfest.align import MIN_DEJITTER_RUN, TimelineReport, align, dejitter
+from cfest.align import MIN_DEJITTER_RUN, TimelineReport, align, alignment_notes, dejitter
 from cfest.align_clean import _all_finite, _fit, clean_stream, medians
 from cfest.align_resample import Resampler
 from cfest.errors import ConfigError, DataError, ModelMismatch, TopicNotFound
@@ -185,6 +185,35 @@ def test_gap_of_another_stream_splits_and_drops() -> None:
     ms = (s.stamp_ns - T0_NS) // MS
     assert not np.any((ms > 60) & (ms < 140))
     assert s.segments.tolist() == [[0, 31], [31, len(s)]]
+
+
+def test_zero_orientations_are_absent() -> None:
+    """An IMU orientation of (0, 0, 0, 0) is no orientation: in every message, the IMU has
+    none (the gyro and accelerometer are kept); in some, those messages are dropped."""
+    js = joint_states(list(range(0, 41, 2)))
+    t = T0_NS + np.arange(-2, 43, 1, dtype=np.int64) * MS
+    ramp = ((t - T0_NS) / MS)[:, None] * np.array([1.0, -2.0, 0.5])
+    quat = np.tile([0.0, 0.0, 0.0, 1.0], (len(t), 1))
+    fields = {"angular_velocity": ramp, "linear_acceleration": ramp}
+    none = make_stream("/imu", IMU, {**fields, "orientation": 0 * quat}, t, header_ns=t)
+    s = aligned([js, none], imu="/imu")
+    assert s.imu_orientation is None
+    assert np.array_equal(
+        s.imu_angular_velocity,
+        aligned(
+            [js, make_stream("/imu", IMU, fields, t, header_ns=t)], imu="/imu"
+        ).imu_angular_velocity,
+    )
+    assert alignment_notes(s) == [
+        "topic '/imu': orientation (0, 0, 0, 0) in every message: taken as not logged "
+        "(REP 145 marks that with orientation_covariance[0] = -1)"
+    ]
+    quat[20:23] = 0.0  # three messages at 18-20 ms
+    some = make_stream("/imu", IMU, {**fields, "orientation": quat}, t, header_ns=t)
+    s = aligned([js, some], imu="/imu")
+    assert np.array_equal(s.imu_orientation, np.tile([0.0, 0.0, 0.0, 1.0], (len(s), 1)))
+    assert alignment_notes(s) == ["topic '/imu': 3 messages with orientation (0, 0, 0, 0) dropped"]
+    assert s.reports[1].non_finite == 3 and s.reports[1].zero_orientation == 3
 
 
 def test_linear_interpolation_exact_on_ramps() -> None:

@@ -326,6 +326,13 @@ CASES = [
          r"'/joint_states': 5 rows with NaN/Inf dropped", meta=(r"NaN/Inf",), segments=1),
     Case("nan_imu", _from(lambda s: poke(s, IMU_T, "linear_acceleration", _rows(1.0, 1.2), np.nan)), 0,
          r"'/imu/data': 200 rows with NaN/Inf dropped", meta=(r"NaN/Inf", r"segments"), segments=2),
+    # An IMU without an orientation estimate that publishes zeros: was an unexpected
+    # ZeroDivisionError in the quaternion interpolation.
+    Case("imu_orientation_all_zero", _from(lambda s: poke(s, IMU_T, "orientation", slice(None), 0.0)), 0,
+         r"'/imu/data': orientation \(0, 0, 0, 0\) in every message: taken as not logged \(REP 145",
+         meta=(r"taken as not logged",)),
+    Case("imu_orientation_zero_at_start", _from(lambda s: poke(s, IMU_T, "orientation", _rows(0.0, 0.002), 0.0)), 0,
+         r"'/imu/data': 2 messages with orientation \(0, 0, 0, 0\) dropped$", segments=1),
     Case("inf_commands", _from(lambda s: poke(s, CMD, "position", _rows(0.5, 0.503), -np.inf)), 0,
          r"'/joint_commands': 3 rows with NaN/Inf dropped", segments=1),
     Case("extreme_joint_positions", _from(lambda s: poke(s, JS, "position", _rows(0.5, 0.51), 1e300)), 0,
@@ -335,6 +342,9 @@ CASES = [
     Case("nan_everywhere_in_imu", _from(lambda s: poke(s, IMU_T, "angular_velocity", slice(None), np.nan)), 1,
          r"topic '/imu/data' \(topics\.imu\) has no finite samples: all 2000 messages hold NaN or Inf"),
     # Stamps.
+    Case("joint_states_one_stamp", _from(lambda s: restamp(s, JS, lambda t: np.full_like(t, t[0]), log_time=False)), 1,
+         r"topic '/joint_states' has 1 usable samples of 2000 \(0 with NaN/Inf positions, 1999 "
+         r"repeating an earlier stamp\); at least 2 are needed$"),
     Case("duplicate_stamps", _from(lambda s: restamp(s, JS, lambda t: np.where(np.arange(len(t)) % 100 == 1, t - 1_000_000, t))), 0,
          r"'/joint_states': 20 duplicate stamps dropped", meta=(r"duplicate",), segments=1),
     Case("out_of_order_stamps", _from(lambda s: restamp(s, IMU_T, lambda t: np.concatenate([t[:500], t[500:510][::-1], t[510:]]), log_time=False)), 0,
