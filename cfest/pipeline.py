@@ -55,7 +55,9 @@ class EstimateOptions:
         start_s: Start of the time range, seconds from the log's start.
         end_s: End of the time range, seconds from the log's start.
         contacts: Contacts to report (None: all; a string: one contact).
-        contact_source: ``auto`` (switches when logged, else detected), ``switch`` or ``detect``.
+        contact_source: ``auto`` (the switches the config maps when the log has
+            them all, else detected from foot kinematics), ``switch`` (the
+            switches; an error if the log lacks one) or ``detect``.
         salvage: Recover the readable prefix of a truncated log.
         references: Also read the channels the estimate does not use but scores
             and recordings show: force sensors, desired forces and ground truth.
@@ -191,7 +193,8 @@ def read_signals(
     report("align", 0.0)
     if log.salvaged:
         notes.append(f"salvaged: {log.salvaged}")
-    signals = align(log, aligned_config(config, options), robot.joint_names)
+    config = without_unlogged(aligned_config(config, options), options, set(log.topics), notes)
+    signals = align(log, config, robot.joint_names)
     notes.extend(alignment_notes(signals))
     del log  # the decoded streams: the aligned copies are all that is used from here
     signals = crop_signals(signals, options.start_s, options.end_s)
@@ -242,6 +245,37 @@ def aligned_config(config: RobotConfig, options: EstimateOptions) -> RobotConfig
         contact_switches=t.contact_switches,
     )
     return replace(config, topics=topics, force_sensors=())
+
+
+def without_unlogged(
+    config: RobotConfig, options: EstimateOptions, logged: set[str], notes: list[str]
+) -> RobotConfig:
+    """The config without the mapped topics the log lacks and the estimate can do without.
+
+    Contact switches are left out when any is missing, unless ``contact_source``
+    is ``switch`` (with ``auto`` the contact state is then detected, with a
+    note); joint commands when the swing accelerations do not come from them.
+    Any other mapped topic the log lacks is an error in `cfest.align.align`.
+    """
+    t = config.topics
+    switches = [topic for topic in t.contact_switches.values() if topic not in logged]
+    drop_switches = bool(switches) and options.contact_source != "switch"
+    if drop_switches and options.contact_source == "auto":
+        notes.append(
+            f"contact switch topic(s) {', '.join(switches)} not in the log; "
+            "--contact-source switch makes that an error"
+        )
+    uses_commands = options.method == "paper" and options.swing_acc != "measured"
+    drop_commands = t.joint_commands is not None and t.joint_commands not in logged
+    drop_commands = drop_commands and not uses_commands
+    if not (drop_switches or drop_commands):
+        return config
+    topics = replace(
+        t,
+        contact_switches={} if drop_switches else t.contact_switches,
+        joint_commands=None if drop_commands else t.joint_commands,
+    )
+    return replace(config, topics=topics)
 
 
 def initial_contact(

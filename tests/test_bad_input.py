@@ -315,6 +315,14 @@ CASES = [
          r"topic '/ground_truth/base_pose' \(topics\.base_pose\) not in log .*log\.mcap"),
     # The table alone reads no ground truth: a log without it is estimated.
     Case("missing_reference_topic", _from(lambda s: without(s, "/ground_truth/base_pose")), 0, None),
+    # Mapped topics the estimate can do without: they were "not in log" errors.
+    Case("contact_switch_not_logged", _from(lambda s: without(s, "/contact/left_foot")), 0,
+         r"^note: contact switch topic\(s\) /contact/left_foot not in the log; --contact-source switch "
+         r"makes that an error$", meta=(r"contact state detected from foot kinematics",)),
+    Case("contact_switch_not_logged_strict", _from(lambda s: without(s, "/contact/left_foot"), "log.mcap", "--contact-source", "switch"), 1,
+         r"topic '/contact/left_foot' \(topics\.contact_switches\.left_foot\) not in log"),
+    Case("commands_not_logged_measured", _from(lambda s: without(s, CMD), "log.mcap", "--swing-acc", "measured"), 0, None),
+    Case("commands_not_logged", _from(lambda s: without(s, CMD)), 1, r"topic '/joint_commands' not in log"),
     Case("joint_missing_in_log", _from(lambda s: drop_joint(s, JS, "right_knee")), 1,
          r"topic '/joint_states' and the model disagree on joints: model joints missing from the log: \['right_knee'\]"),
     Case("joint_missing_in_urdf", _from(lambda s: rename_joint(s, JS, "right_knee", "right_ankle")), 1,
