@@ -58,6 +58,7 @@ def inspect(
 
 @app.command()
 def simulate(
+    ctx: typer.Context,
     output: Annotated[
         Path,
         typer.Option(
@@ -66,12 +67,14 @@ def simulate(
             help="Log to write: .mcap, .bag, .csv, or a folder name for a ROS 2 bag.",
         ),
     ],
-    speed: Annotated[float, typer.Option(help="Forward speed [m/s].")] = 0.5,
-    duration: Annotated[float, typer.Option(help="Simulated time [s].")] = 10.0,
+    speed: Annotated[float, typer.Option(help="Forward speed of the jog in m/s, 0 to 1.1.")] = 0.5,
+    duration: Annotated[float, typer.Option(help="Simulated time in seconds.")] = 10.0,
     seed: Annotated[int, typer.Option(help="Seed of the sensor noise.")] = 0,
     noise: Annotated[str, typer.Option(help="none | realistic.")] = "none",
     gait: Annotated[str, typer.Option(help="jog | bob (both feet down, body bobbing).")] = "jog",
-    controller: Annotated[str, typer.Option(help="regulator | position.")] = "regulator",
+    controller: Annotated[
+        str, typer.Option(help="Stance control of the jog: regulator | position.")
+    ] = "regulator",
     force: ForceOpt = False,
 ) -> None:
     """Run the bundled MuJoCo planar biped and write its log."""
@@ -83,6 +86,10 @@ def simulate(
     _choice("--noise", noise, ("none", "realistic"))
     _choice("--gait", gait, ("jog", "bob"))
     _choice("--controller", controller, ("regulator", "position"))
+    if gait == "bob":  # both feet stay down, moved through inverse kinematics alone
+        for name in ("speed", "controller"):
+            if ctx.get_parameter_source(name).name != "DEFAULT":  # given on the command line
+                raise UsageError(f"--{name} applies to --gait jog; --gait bob stands in place")
     if not 0 < duration < float("inf"):  # NaN too
         raise UsageError(f"--duration must be a finite time > 0 s, found {duration}")
     if seed < 0:

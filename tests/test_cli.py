@@ -132,6 +132,16 @@ def test_command_works_with_the_collector_on_and_leaves_it_as_found(
             2,
             r"^error: --seed must be >= 0, found -3$",
         ),
+        (  # both were ignored: the bob stands in place under inverse kinematics
+            ["simulate", "-o", "z.mcap", "--gait", "bob", "--speed", "1.0"],
+            2,
+            r"^error: --speed applies to --gait jog; --gait bob stands in place$",
+        ),
+        (
+            ["simulate", "-o", "z.mcap", "--gait", "bob", "--controller", "position"],
+            2,
+            r"^error: --controller applies to --gait jog; --gait bob stands in place$",
+        ),
         (
             ["estimate", "x.mcap", "--robot", BIPED, "-o", "y.parquet", "--spawn"],
             2,
@@ -332,3 +342,12 @@ def test_package_loads_its_modules_on_first_use() -> None:
 
     listed = fresh_python("import cfest; cfest.load_model; print(' '.join(dir(cfest)))").split()
     assert listed == sorted(["__version__", *cfest._HOME])
+
+
+def test_help_keeps_its_units(capsys) -> None:
+    """Help text is rich markup: "[m/s]" and "[s]" in it had vanished ("Forward speed .")."""
+    code, stdout, _ = run(capsys, "simulate", "--help")
+    assert code == 0
+    text = " ".join(stdout.split())
+    assert "Forward speed of the jog in m/s, 0 to 1.1." in text
+    assert "Simulated time in seconds." in text
