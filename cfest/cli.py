@@ -333,7 +333,9 @@ def _check_report_folder(folder: Path, force: bool) -> None:
 def _check_distinct(logs: list[Path], outputs: dict[str, Path | None]) -> None:
     """Refuse an output that is (or is inside) a log being read, or that another output names:
     even with --force, writing it would replace the log, or one output would replace another."""
-    sources = [p.resolve() for p in logs]
+    from cfest.logs.formats import bag_of
+
+    sources = [bag_of(p).resolve() for p in logs]  # a bag's metadata.yaml: the whole bag
     seen: dict[Path, str] = {}
     for option, path in outputs.items():
         if path is None:

@@ -192,6 +192,23 @@ def test_outputs_never_replace_the_log_or_each_other(
     assert not table.exists() and not summary.exists()
 
 
+def test_a_bag_named_by_its_metadata_is_not_overwritten(capsys, tmp_path: Path) -> None:
+    """A ROS 2 bag given as its metadata.yaml is the whole bag: its storage file is a log
+    being read too."""
+    bag = tmp_path / "bag"
+    assert run(capsys, "simulate", "-o", bag, "--duration", "0.3")[0] == 0
+    storage = bag / "bag.mcap"
+    before = storage.read_bytes()
+    args = ["estimate", bag / "metadata.yaml", "--robot", BIPED, "-o", tmp_path / "o.parquet"]
+    code, _, stderr = run(capsys, *args, "--mcap", storage, "--force")
+    assert (
+        code == 2
+        and stderr == f"error: --mcap '{storage}' is a log being read; write it elsewhere\n"
+    )
+    assert storage.read_bytes() == before
+    assert run(capsys, *args)[0] == 0  # and it reads as the bag
+
+
 def test_report_folder_is_checked_before_the_work(
     capsys, biped_jog_log: Path, tmp_path: Path
 ) -> None:

@@ -113,6 +113,19 @@ def test_round_trip_aligned(written: dict[str, Path], fmt: str) -> None:
     assert_signals_equal(got, want)
 
 
+@pytest.mark.parametrize("fmt", ["ros2-sqlite3", "ros2-mcap"])
+def test_a_bag_file_stands_for_its_bag(written: dict[str, Path], fmt: str) -> None:
+    """A ROS 2 bag's metadata.yaml (or .db3) reads as the bag; metadata.yaml was an
+    'unknown log format' error."""
+    bag = written[fmt]
+    want = read_log(bag).streams
+    for file in [bag / "metadata.yaml", *bag.glob("*.db3")]:
+        got = read_log(file)
+        assert got.path == bag and got.streams.keys() == want.keys()
+        for topic, stream in want.items():
+            assert_streams_equal(got.streams[topic], stream)
+
+
 def test_read_requested_topics_only(written: dict[str, Path]) -> None:
     """With topics given, only those are decoded, yet every topic is listed."""
     log = read_log(written["mcap"], ["/imu/data"])

@@ -42,6 +42,8 @@ _EXPECTED = {"mcap": "an MCAP file", "ros1": "a ROS 1 bag", "csv": "a CSV log"}
 def log_kind(path: Path) -> tuple[str, Path]:
     """The reader for a path (``mcap``, ``ros1``, ``ros2``, ``csv``) and the path to read.
 
+    A ROS 2 bag's metadata.yaml or .db3 file stands for its directory.
+
     Raises:
         LogFormatError: The path does not exist, is an empty file, a directory
             without metadata.yaml, or has an unknown suffix.
@@ -58,9 +60,9 @@ def log_kind(path: Path) -> tuple[str, Path]:
             f"{path}: directory without metadata.yaml; expected a ROS 2 bag directory "
             f"(metadata.yaml with .db3 or .mcap files); found: {found}"
         )
+    if bag_of(path) != path:
+        return "ros2", bag_of(path)
     suffix = path.suffix.lower()
-    if suffix == ".db3" and (path.parent / "metadata.yaml").is_file():
-        return "ros2", path.parent
     kinds = {".mcap": "mcap", ".bag": "ros1", ".csv": "csv"}
     if suffix not in kinds:
         raise LogFormatError(
@@ -69,6 +71,12 @@ def log_kind(path: Path) -> tuple[str, Path]:
     if path.stat().st_size == 0:
         raise LogFormatError(f"{path}: empty file (0 bytes); expected {_EXPECTED[kinds[suffix]]}")
     return kinds[suffix], path
+
+
+def bag_of(path: Path) -> Path:
+    """The ROS 2 bag directory a bag's metadata.yaml or .db3 file stands for, else `path`."""
+    in_bag = path.suffix.lower() == ".db3" and (path.parent / "metadata.yaml").is_file()
+    return path.parent if path.name == "metadata.yaml" or in_bag else path
 
 
 def scan_log(
