@@ -219,8 +219,10 @@ def score(
     from cfest.report import render_table, write_csv, write_json, write_markdown
 
     methods = tuple(m.strip() for m in method.split(","))
-    for m in methods:
+    for i, m in enumerate(methods):
         _choice("--method", m, ("paper", "torque", "momentum"))
+        if m in methods[:i]:
+            raise UsageError(f"--method: '{m}' is given twice")
     if jobs < 1:
         raise UsageError(f"--jobs must be >= 1, found {jobs}")
     for path in (json_out, csv_out):

@@ -132,6 +132,11 @@ def test_command_works_with_the_collector_on_and_leaves_it_as_found(
             2,
             r"^error: --seed must be >= 0, found -3$",
         ),
+        (  # each log was scored twice with it
+            ["score", "x.mcap", "--robot", BIPED, "--method", "paper,torque,paper"],
+            2,
+            r"^error: --method: 'paper' is given twice$",
+        ),
         (  # both were ignored: the bob stands in place under inverse kinematics
             ["simulate", "-o", "z.mcap", "--gait", "bob", "--speed", "1.0"],
             2,
