@@ -66,7 +66,7 @@ from cfest.align_clean import (
 from cfest.align_fields import at_timeline, commands, contacts, efforts, imu, joint_order, truth
 from cfest.align_resample import Resampler, gap_mask
 from cfest.config import RobotConfig
-from cfest.errors import DataError, TopicNotFound
+from cfest.errors import TOPIC_CUTOFF, DataError, TopicNotFound, closest
 from cfest.logs.records import RawLog
 from cfest.logs.roles import topic_roles
 from cfest.signals import BOOL, SignalSet, Stream
@@ -74,7 +74,9 @@ from cfest.signals import BOOL, SignalSet, Stream
 __all__ = ["MIN_DEJITTER_RUN", "TimelineReport", "align", "alignment_notes", "dejitter"]
 
 
-def _stream(log: RawLog, topic: str, types: tuple[str, ...], role: str) -> Stream:
+def _stream(
+    log: RawLog, topic: str, types: tuple[str, ...], role: str, mapped: Sequence[str] = ()
+) -> Stream:
     stream = log.streams.get(topic)
     if stream is None:
         if topic in log.topics:
@@ -82,8 +84,9 @@ def _stream(log: RawLog, topic: str, types: tuple[str, ...], role: str) -> Strea
                 f"topic '{topic}' ({role}) is in {log.path} but was not decoded; "
                 "read the log with read_log(path, config_topics(config))"
             )
+        others = [t for t in log.topics if t not in mapped]  # a mapped one is no alternative
         raise TopicNotFound(
-            f"topic '{topic}' ({role}) not in log {log.path}; "
+            f"topic '{topic}' ({role}) not in log {log.path}{closest(topic, others, TOPIC_CUTOFF)}; "
             f"topics: {', '.join(sorted(log.topics))}"
         )
     if stream.msgtype not in types:
@@ -111,7 +114,7 @@ def align(log: RawLog, config: RobotConfig, joint_names: Sequence[str]) -> Signa
     """
     joints = (joint_names,) if isinstance(joint_names, str) else tuple(joint_names)
     roles = {r.topic: r for r in topic_roles(config)}
-    streams = {t: _stream(log, t, r.types, r.role) for t, r in roles.items()}
+    streams = {t: _stream(log, t, r.types, r.role, list(roles)) for t, r in roles.items()}
     imu_topic, zeros = config.topics.imu, 0
     if imu_topic is not None:
         streams[imu_topic], zeros = without_zero_orientation(streams[imu_topic])

@@ -8,7 +8,7 @@ configuration mistakes, 1 for problems in the data.
 from __future__ import annotations
 
 import difflib
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 
 
 class CfestError(Exception):
@@ -51,10 +51,23 @@ class OutputError(CfestError):
     exit_code = 2
 
 
-def closest(word: str, choices: Iterable[str]) -> str:
+TOPIC_CUTOFF = 0.8  # topics share long prefixes: '/a/left_foot' is 0.5 from '/b/c/left_foot'
+
+
+def closest(word: str, choices: Iterable[str], cutoff: float = 0.5) -> str:
     """A ``"; did you mean 'x'?"`` suffix naming the closest choice, or ``""``."""
-    match = difflib.get_close_matches(word, list(choices), n=1, cutoff=0.5)
+    match = difflib.get_close_matches(word, list(choices), n=1, cutoff=cutoff)
     return f"; did you mean '{match[0]}'?" if match else ""
+
+
+def closest_each(words: Sequence[str], choices: Iterable[str], cutoff: float = 0.5) -> str:
+    """`closest` for several words: ``"; did you mean 'b' for 'a'?"``, or ``""``."""
+    if len(words) == 1:
+        return closest(words[0], choices, cutoff)
+    choices = list(choices)
+    pairs = [(word, difflib.get_close_matches(word, choices, n=1, cutoff=cutoff)) for word in words]
+    found = [f"'{match[0]}' for '{word}'" for word, match in pairs if match]
+    return f"; did you mean {', '.join(found)}?" if found else ""
 
 
 def check_choice(name: str, value: object, choices: Iterable[str]) -> None:

@@ -22,7 +22,7 @@ from cfest.contact_state import (
     refine_contact,
     touchdown_windows,
 )
-from cfest.errors import DataError, UsageError, check_choice
+from cfest.errors import TOPIC_CUTOFF, DataError, UsageError, check_choice, closest_each
 from cfest.forces import ForceEstimate
 from cfest.logs import config_topics, read_log
 from cfest.model import RobotModel
@@ -261,9 +261,10 @@ def without_unlogged(
     switches = [topic for topic in t.contact_switches.values() if topic not in logged]
     drop_switches = bool(switches) and options.contact_source != "switch"
     if drop_switches and options.contact_source == "auto":
+        others = [topic for topic in logged if topic not in config_topics(config)]
         notes.append(
-            f"contact switch topic(s) {', '.join(switches)} not in the log; "
-            "--contact-source switch makes that an error"
+            f"contact switch topic(s) {', '.join(switches)} not in the log"
+            f"{closest_each(switches, others, TOPIC_CUTOFF)}; --contact-source switch makes that an error"
         )
     uses_commands = options.method == "paper" and options.swing_acc != "measured"
     drop_commands = t.joint_commands is not None and t.joint_commands not in logged

@@ -319,6 +319,11 @@ CASES = [
     Case("contact_switch_not_logged", _from(lambda s: without(s, "/contact/left_foot")), 0,
          r"^note: contact switch topic\(s\) /contact/left_foot not in the log; --contact-source switch "
          r"makes that an error$", meta=(r"contact state detected from foot kinematics",)),
+    Case("config_switch_topic_typo", _robot(replace_once('"/contact/left_foot"', '"/contact/lef_foot"')), 0,
+         r"^note: contact switch topic\(s\) /contact/lef_foot not in the log; did you mean "
+         r"'/contact/left_foot'\?; --contact-source switch makes that an error$"),
+    Case("config_topic_typo", _robot(replace_once('imu = "/imu/data"', 'imu = "/imu/dta"')), 1,
+         r"^error: topic '/imu/dta' not in log .*log\.mcap; did you mean '/imu/data'\?; topics: "),
     Case("contact_switch_not_logged_strict", _from(lambda s: without(s, "/contact/left_foot"), "log.mcap", "--contact-source", "switch"), 1,
          r"topic '/contact/left_foot' \(topics\.contact_switches\.left_foot\) not in log"),
     Case("commands_not_logged_measured", _from(lambda s: without(s, CMD), "log.mcap", "--swing-acc", "measured"), 0, None),

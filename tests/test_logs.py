@@ -126,6 +126,24 @@ def test_a_bag_file_stands_for_its_bag(written: dict[str, Path], fmt: str) -> No
             assert_streams_equal(got.streams[topic], stream)
 
 
+def test_missing_topics_name_their_close_matches(written: dict[str, Path]) -> None:
+    """A misspelt topic gets the log's close topic, each of several its own; a topic also
+    requested is no alternative, and a far one is not offered."""
+    with pytest.raises(
+        TopicNotFound, match=r"topic '/imu/dta' not in log .*; did you mean '/imu/data'\?; topics: "
+    ):
+        read_log(written["mcap"], ["/joint_states", "/imu/dta"])
+    with pytest.raises(
+        TopicNotFound,
+        match=r"topics '/imu/dta', '/joint_state' not in log .*; did you mean '/imu/data' for '/imu/dta', '/joint_states' for '/joint_state'\?; topics: ",
+    ):
+        read_log(written["mcap"], ["/imu/dta", "/joint_state"])
+    with pytest.raises(TopicNotFound, match=r"topic '/imu/dta' not in log [^;]*; topics: "):
+        read_log(written["mcap"], ["/imu/data", "/imu/dta"])
+    with pytest.raises(TopicNotFound, match=r"topic '/odom' not in log [^;]*; topics: "):
+        read_log(written["mcap"], ["/odom"])
+
+
 def test_read_requested_topics_only(written: dict[str, Path]) -> None:
     """With topics given, only those are decoded, yet every topic is listed."""
     log = read_log(written["mcap"], ["/imu/data"])

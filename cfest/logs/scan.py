@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from cfest.errors import DataError, LogFormatError, TopicNotFound
+from cfest.errors import TOPIC_CUTOFF, DataError, LogFormatError, TopicNotFound, closest_each
 from cfest.logs.messages import SPECS
 from cfest.logs.records import RawMessages, TopicInfo, normalize_msgtype, optional_topics
 from cfest.logs.typestores import typestore_from_definitions
@@ -64,8 +64,10 @@ def select_topics(
     if missing:
         names = ", ".join(f"'{t}'" for t in missing)
         noun = "topic" if len(missing) == 1 else "topics"
+        others = [t for t in available if t not in requested]  # a requested one is no alternative
         raise TopicNotFound(
-            f"{noun} {names} not in log {source}; topics: {', '.join(sorted(available)) or 'none'}"
+            f"{noun} {names} not in log {source}{closest_each(missing, others, TOPIC_CUTOFF)}; "
+            f"topics: {', '.join(sorted(available)) or 'none'}"
         )
     for topic in requested:
         if not available[topic].msgtype:
