@@ -352,7 +352,7 @@ def load_config(path: str | Path) -> RobotConfig:
     if path.suffix.lower() in (".mcap", ".bag", ".db3", ".csv"):
         raise ConfigError(f"'{path}' is a log, not a cfest config; --robot takes a robot.toml")
     try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
+        data = tomllib.loads(path.read_text(encoding="utf-8-sig"))  # as Windows editors save it
     except (tomllib.TOMLDecodeError, UnicodeDecodeError, OSError) as err:
         raise ConfigError(f"{path}: not valid TOML: {err}") from err
     return parse_config(data, path)

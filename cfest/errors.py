@@ -54,10 +54,16 @@ class OutputError(CfestError):
 TOPIC_CUTOFF = 0.8  # topics share long prefixes: '/a/left_foot' is 0.5 from '/b/c/left_foot'
 
 
+def close_match(word: str, choices: Iterable[str], cutoff: float = 0.5) -> str | None:
+    """The choice most like `word`, if one is at least `cutoff` alike (difflib's ratio)."""
+    match = difflib.get_close_matches(word, list(choices), n=1, cutoff=cutoff)
+    return match[0] if match else None
+
+
 def closest(word: str, choices: Iterable[str], cutoff: float = 0.5) -> str:
     """A ``"; did you mean 'x'?"`` suffix naming the closest choice, or ``""``."""
-    match = difflib.get_close_matches(word, list(choices), n=1, cutoff=cutoff)
-    return f"; did you mean '{match[0]}'?" if match else ""
+    match = close_match(word, choices, cutoff)
+    return f"; did you mean '{match}'?" if match else ""
 
 
 def closest_each(words: Sequence[str], choices: Iterable[str], cutoff: float = 0.5) -> str:
@@ -65,8 +71,8 @@ def closest_each(words: Sequence[str], choices: Iterable[str], cutoff: float = 0
     if len(words) == 1:
         return closest(words[0], choices, cutoff)
     choices = list(choices)
-    pairs = [(word, difflib.get_close_matches(word, choices, n=1, cutoff=cutoff)) for word in words]
-    found = [f"'{match[0]}' for '{word}'" for word, match in pairs if match]
+    pairs = [(word, close_match(word, choices, cutoff)) for word in words]
+    found = [f"'{match}' for '{word}'" for word, match in pairs if match]
     return f"; did you mean {', '.join(found)}?" if found else ""
 
 

@@ -92,6 +92,17 @@ def test_not_toml(tmp_path: Path) -> None:
         load_config(path)
 
 
+def test_saved_by_a_windows_editor(tmp_path: Path) -> None:
+    """A byte-order mark and CRLF line ends, as Notepad saves, read like the bundled config
+    (the mark was 'not valid TOML: Invalid statement (at line 1, column 1)')."""
+    bundled = Path(__file__).parents[1] / "robots" / "planar_biped"
+    for name in ("robot.toml", "planar_biped.urdf"):
+        (tmp_path / name).write_bytes((bundled / name).read_bytes())
+    text = (bundled / "robot.toml").read_text()
+    (tmp_path / "robot.toml").write_bytes(b"\xef\xbb\xbf" + text.replace("\n", "\r\n").encode())
+    assert load_config(tmp_path).topics == load_config(bundled).topics
+
+
 def test_missing_file(tmp_path: Path) -> None:
     """A config path that does not exist says so."""
     with pytest.raises(ConfigError, match=r"does not exist; expected a robot.toml"):

@@ -471,6 +471,19 @@ def test_inspect(written: dict[str, Path], tmp_path: Path) -> None:
     rows = [line for line in out.splitlines() if "/joint_states" in line]
     assert rows and "sensor_msgs/msg/JointState" in rows[0]
     assert max(len(line) for line in out.splitlines()) > 60  # off a terminal, rows do not wrap
+    assert [m.suggestion for m in report.mapped if not m.ok] == [None]  # nothing close
+
+
+def test_inspect_suggests_the_topic_a_typo_meant(written: dict[str, Path]) -> None:
+    """A mapped topic the log lacks gets the log's close topic that nothing else maps."""
+    config = robot_config(imu="/imu/dta")
+    report = inspect_log(written["mcap"], config)
+    assert [(m.topic, m.suggestion) for m in report.mapped if not m.ok] == [
+        ("/imu/dta", "/imu/data")
+    ]
+    console = Console(file=io.StringIO(), width=200, record=True)
+    render_inspect(report, console)
+    assert "missing; did you mean '/imu/data'?" in console.export_text()
 
 
 def test_log_names_are_kept(written: dict[str, Path]) -> None:

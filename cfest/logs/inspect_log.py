@@ -18,6 +18,7 @@ from rich.markup import escape
 from rich.table import Table
 
 from cfest.config import RobotConfig
+from cfest.errors import TOPIC_CUTOFF, close_match
 from cfest.logs.formats import log_kind, read_log, scan_log
 from cfest.logs.messages import SPECS
 from cfest.logs.roles import topic_roles
@@ -56,6 +57,8 @@ class MappedTopic:
         found_type: The type in the log, or None when the topic is missing.
         ok: Present with an accepted type.
         expected: Accepted types.
+        suggestion: For a missing topic, the log's topic most like it that the
+            config maps nowhere, if one is close.
     """
 
     role: str
@@ -63,6 +66,7 @@ class MappedTopic:
     found_type: str | None
     ok: bool
     expected: tuple[str, ...]
+    suggestion: str | None = None
 
 
 @dataclass(frozen=True, slots=True)
@@ -135,9 +139,18 @@ def inspect_log(path: str | Path, config: RobotConfig | None = None) -> InspectR
     if config is None:
         return report
     types = {t.topic: t.msgtype for t in stats}
+    roles = topic_roles(config)
+    unmapped = [t for t in types if t not in {r.topic for r in roles}]
     mapped = tuple(
-        MappedTopic(r.role, r.topic, types.get(r.topic), types.get(r.topic) in r.types, r.types)
-        for r in topic_roles(config)
+        MappedTopic(
+            r.role,
+            r.topic,
+            types.get(r.topic),
+            types.get(r.topic) in r.types,
+            r.types,
+            None if r.topic in types else close_match(r.topic, unmapped, TOPIC_CUTOFF),
+        )
+        for r in roles
     )
     return _check_joints(path, config, report, mapped)
 
@@ -210,6 +223,7 @@ def render_inspect(report: InspectReport, console: Console) -> None:
             expected = " or ".join(m.expected)
             status = (
                 "[green]found[/green]" if m.ok
+                else f"[red]missing; did you mean {escape(repr(m.suggestion))}?[/red]" if m.suggestion
                 else "[red]missing[/red]" if m.found_type is None
                 else f"[red]{escape(f'type {m.found_type}, expected {expected}')}[/red]"
             )  # fmt: skip
