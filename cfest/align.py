@@ -273,7 +273,7 @@ def alignment_notes(signals: SignalSet) -> list[str]:
         if report.out_of_order:
             parts.append(f"{report.out_of_order} out-of-order messages sorted")
         zeros = getattr(report, "zero_orientation", 0)
-        if zeros == report.count:
+        if zeros and zeros == report.count:
             parts.append(
                 "orientation (0, 0, 0, 0) in every message: taken as not logged (REP 145 marks "
                 "that with orientation_covariance[0] = -1)"

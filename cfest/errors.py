@@ -51,7 +51,9 @@ class OutputError(CfestError):
     exit_code = 2
 
 
-TOPIC_CUTOFF = 0.8  # topics share long prefixes: '/a/left_foot' is 0.5 from '/b/c/left_foot'
+# Topics share long parts: '/contact/left_foot' is 0.51 alike '/ground_truth/force/left_foot',
+# which is no typo of it; '/imu/dta' is 0.94 alike '/imu/data'.
+TOPIC_CUTOFF = 0.8
 
 
 def close_match(word: str, choices: Iterable[str], cutoff: float = 0.5) -> str | None:
