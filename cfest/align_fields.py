@@ -25,12 +25,23 @@ def joint_order(
     """Column of each model joint in the log's joint order (names mapped by joint_map).
 
     Raises:
-        ModelMismatch: The log and the model do not name the same joints.
+        ModelMismatch: The log names no joints, one twice, or not the model's.
     """
+    if not log_names:
+        raise ModelMismatch(
+            f"topic '{topic}' names no joints; cfest matches its columns to the model's joints "
+            f"by the names its messages carry; model joints: {list(joint_names)}"
+        )
     mapped = [config.urdf_joint_name(n) for n in log_names]
+    twice = next((m for i, m in enumerate(mapped) if m in mapped[:i]), None)
+    if twice is not None:
+        raise ModelMismatch(
+            f"topic '{topic}' names joint '{twice}' (URDF name via joint_map) twice; "
+            f"log joints: {list(log_names)}"
+        )
     missing = [j for j in joint_names if j not in mapped]
     extra = [m for m in mapped if m not in joint_names]
-    if missing or extra or len(set(mapped)) != len(mapped):
+    if missing or extra:
         raise ModelMismatch(
             f"topic '{topic}' and the model disagree on joints: model joints missing from the "
             f"log: {missing or 'none'}; log joints not in the model: {extra or 'none'}; "

@@ -28,6 +28,7 @@ from bad_inputs import (
     csv_edit,
     drop_joint,
     drop_rows,
+    edit_stream,
     estimate,
     flipped,
     make_base,
@@ -328,6 +329,12 @@ CASES = [
          r"topic '/contact/left_foot' \(topics\.contact_switches\.left_foot\) not in log"),
     Case("commands_not_logged_measured", _from(lambda s: without(s, CMD), "log.mcap", "--swing-acc", "measured"), 0, None),
     Case("commands_not_logged", _from(lambda s: without(s, CMD)), 1, r"topic '/joint_commands' not in log"),
+    Case("joint_states_without_names", _from(lambda s: edit_stream(s, JS, names=())), 1,
+         r"^error: topic '/joint_states' names no joints; cfest matches its columns to the model's "
+         r"joints by the names its messages carry; model joints: \['left_hip', "),
+    Case("joint_named_twice", _from(lambda s: rename_joint(s, JS, "right_knee", "left_knee")), 1,
+         r"^error: topic '/joint_states' names joint 'left_knee' \(URDF name via joint_map\) twice; "
+         r"log joints: \['left_hip', 'left_knee', 'right_hip', 'left_knee'\]$"),
     Case("joint_missing_in_log", _from(lambda s: drop_joint(s, JS, "right_knee")), 1,
          r"topic '/joint_states' and the model disagree on joints: model joints missing from the log: \['right_knee'\]"),
     Case("joint_missing_in_urdf", _from(lambda s: rename_joint(s, JS, "right_knee", "right_ankle")), 1,
