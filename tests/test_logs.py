@@ -689,3 +689,23 @@ def test_compiled_number_conversions_are_numpys() -> None:
                     assert np.array_equal(value.astype(np.float64), [got], equal_nan=True)
                     if kind != FLOAT:
                         assert _int(buf, p, kind, size, big, scratch) == value.astype(np.int64)[0]
+
+
+@pytest.mark.parametrize("encoding", ["json", "protobuf"])
+def test_a_topic_in_another_encoding_is_named(tmp_path: Path, encoding: str) -> None:
+    """A JointState channel in JSON (as Foxglove records) is refused by its encoding; it was
+    taken for CDR and failed as 'Invalid or unsupported CDR encapsulation'."""
+    path = tmp_path / "other.mcap"
+    with path.open("wb") as f:
+        writer = Writer(f)
+        writer.start()
+        schema = writer.register_schema(JOINT_STATE, "jsonschema", b'{"type": "object"}')
+        channel = writer.register_channel("/joint_states", encoding, schema)
+        for i in range(3):
+            writer.add_message(channel, i * 1_000_000, b'{"name": ["a"], "position": [0.1]}', i)
+        writer.finish()
+    with pytest.raises(
+        LogFormatError,
+        match=f"^{path}: topic '/joint_states' uses message encoding '{encoding}'; cfest decodes cdr, ros1$",
+    ):
+        read_log(path, ["/joint_states"])

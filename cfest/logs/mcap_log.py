@@ -227,13 +227,13 @@ class McapScan:
         for topic in sorted(self.wanted):
             info = self.topics[topic]
             raw = self.raws.get(topic)
-            if raw is None or not decodable(raw):  # only log times were kept, if anything
-                raw = RawMessages(topic, info.msgtype, "cdr", None, str(self.path))
-            if raw.encoding not in _ENCODINGS:
+            if raw is not None and raw.encoding not in _ENCODINGS:  # before it is taken for CDR
                 raise LogFormatError(
                     f"{self.path}: topic '{topic}' uses message encoding '{raw.encoding}'; "
                     f"cfest decodes {', '.join(_ENCODINGS)}"
                 )
+            if raw is None or not decodable(raw):  # only log times were kept, if anything
+                raw = RawMessages(topic, info.msgtype, "cdr", None, str(self.path))
             raws[topic] = raw
         for encoding in _ENCODINGS:
             group = [r for r in raws.values() if r.encoding == encoding]
