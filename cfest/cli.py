@@ -156,6 +156,12 @@ def estimate(
     _choice("--split", split, ("min_norm", "qp"))
     _choice("--contact-source", contact_source, ("auto", "switch", "detect"))
     table_format(output)
+    for option, path, suffix in (("--mcap", mcap, ".mcap"), ("--rrd", rrd, ".rrd")):
+        if path is not None and path.suffix.lower() != suffix:  # x.bag would read as ROS 1
+            raise UsageError(
+                f"{option} '{path}': expected a {suffix} file, found suffix "
+                f"'{path.suffix or '(none)'}'"
+            )
     for path in (output, mcap, rrd):
         if path is not None:
             _check_output(path, force)

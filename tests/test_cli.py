@@ -132,6 +132,16 @@ def test_command_works_with_the_collector_on_and_leaves_it_as_found(
             2,
             r"^error: --seed must be >= 0, found -3$",
         ),
+        (  # an MCAP named .bag, which every reader then took for a ROS 1 bag
+            ["estimate", "x.mcap", "--robot", BIPED, "-o", "y.parquet", "--mcap", "y.bag"],
+            2,
+            r"^error: --mcap 'y.bag': expected a .mcap file, found suffix '.bag'$",
+        ),
+        (
+            ["estimate", "x.mcap", "--robot", BIPED, "-o", "y.parquet", "--rrd", "y"],
+            2,
+            r"^error: --rrd 'y': expected a .rrd file, found suffix '\(none\)'$",
+        ),
         (  # each log was scored twice with it
             ["score", "x.mcap", "--robot", BIPED, "--method", "paper,torque,paper"],
             2,
@@ -185,7 +195,6 @@ def test_outputs_never_replace_the_log_or_each_other(
     table, summary = tmp_path / "o.parquet", tmp_path / "s.out"
     cases = [
         (["estimate", log, "-o", table, "--mcap", log], f"--mcap '{log}' is a log being read"),
-        (["estimate", log, "-o", table, "--rrd", table], f"--rrd '{table}' is also the path of --output"),
         (["score", tmp_path, "--json", log], f"--json '{log}' is a log being read"),
         (["score", log, "--json", summary, "--csv", summary], f"--csv '{summary}' is also the path of --json"),
     ]  # fmt: skip
