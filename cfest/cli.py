@@ -265,6 +265,8 @@ def view(recording: Annotated[Path, typer.Argument(help="A .rrd file written by 
     from cfest.recording import RERUN_VERSION, viewer_command
 
     start_work()
+    if recording.is_dir():
+        raise UsageError(f"recording '{recording}' is a folder; expected an .rrd file")
     if not recording.is_file():
         raise UsageError(f"recording '{recording}' does not exist")
     try:

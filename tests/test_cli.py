@@ -163,6 +163,7 @@ def test_command_works_with_the_collector_on_and_leaves_it_as_found(
             r"^error: --spawn opens the recording: pass --rrd FILE\.rrd with it$",
         ),
         (["view", "missing.rrd"], 2, r"^error: recording 'missing.rrd' does not exist$"),
+        (["view", "."], 2, r"^error: recording '\.' is a folder; expected an \.rrd file$"),
         (
             ["view", "robot.toml"],
             2,
