@@ -114,7 +114,8 @@ def align(log: RawLog, config: RobotConfig, joint_names: Sequence[str]) -> Signa
     """
     joints = (joint_names,) if isinstance(joint_names, str) else tuple(joint_names)
     roles = {r.topic: r for r in topic_roles(config)}
-    streams = {t: _stream(log, t, r.types, r.role, list(roles)) for t, r in roles.items()}
+    mapped = tuple(roles)
+    streams = {t: _stream(log, t, r.types, r.role, mapped) for t, r in roles.items()}
     imu_topic, zeros = config.topics.imu, 0
     if imu_topic is not None:
         streams[imu_topic], zeros = without_zero_orientation(streams[imu_topic])

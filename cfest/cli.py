@@ -304,12 +304,9 @@ def _check_display(recording: Path, instead: str = "") -> None:
 
 
 def _choice(option: str, value: str, choices: tuple[str, ...]) -> None:
-    from cfest.errors import closest
+    from cfest.errors import check_choice
 
-    if value not in choices:
-        raise UsageError(
-            f"{option} must be one of {', '.join(choices)}, found '{value}'{closest(value, choices)}"
-        )
+    check_choice(option, value, choices)
 
 
 def _check_output(path: Path, force: bool, folder: bool = False) -> None:

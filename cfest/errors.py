@@ -87,4 +87,4 @@ def check_choice(name: str, value: object, choices: Iterable[str]) -> None:
     choices = tuple(choices)
     if value not in choices:
         hint = closest(value, choices) if isinstance(value, str) else ""
-        raise UsageError(f"{name} {value!r} is not one of {', '.join(choices)}{hint}")
+        raise UsageError(f"{name} must be one of {', '.join(choices)}, found {value!r}{hint}")

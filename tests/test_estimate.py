@@ -370,7 +370,7 @@ def test_input_errors(tmp_path: Path) -> None:
         estimate_forces(robot, state, np.ones((3, 3), bool), np.zeros((3, 4)))
     with pytest.raises(DataError, match=r"swing_acceleration has shape"):
         estimate_forces(robot, state, contact, np.zeros((3, 2)))
-    with pytest.raises(UsageError, match=r"split 'lsq' is not one of min_norm, qp"):
+    with pytest.raises(UsageError, match=r"split must be one of min_norm, qp, found 'lsq'"):
         estimate_forces(robot, state, contact, np.zeros((3, 4)), split="lsq")
     swing = np.zeros((3, 4))
     swing[1, 2] = np.nan
@@ -565,10 +565,10 @@ def test_stance_joint_accelerations_equal_pinv(robot: RobotModel) -> None:
 @pytest.mark.parametrize(
     ("given", "message"),
     [
-        ({"method": "papers"}, r"method 'papers' is not one of paper, torque, momentum; did you mean 'paper'\?"),
-        ({"swing_acc": "fuse"}, r"swing_acc 'fuse' is not one of reference, measured, fused; did you mean 'fused'\?"),
-        ({"split": "minnorm"}, r"split 'minnorm' is not one of min_norm, qp; did you mean 'min_norm'\?"),
-        ({"contact_source": "switches"}, r"contact_source 'switches' is not one of auto, switch, detect; did you mean 'switch'\?"),
+        ({"method": "papers"}, r"method must be one of paper, torque, momentum, found 'papers'; did you mean 'paper'\?"),
+        ({"swing_acc": "fuse"}, r"swing_acc must be one of reference, measured, fused, found 'fuse'; did you mean 'fused'\?"),
+        ({"split": "minnorm"}, r"split must be one of min_norm, qp, found 'minnorm'; did you mean 'min_norm'\?"),
+        ({"contact_source": "switches"}, r"contact_source must be one of auto, switch, detect, found 'switches'; did you mean 'switch'\?"),
     ],
 )  # fmt: skip
 def test_estimate_options_refuse_what_would_run_as_another_choice(given, message) -> None:

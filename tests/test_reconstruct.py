@@ -266,12 +266,13 @@ def test_a_mistyped_choice_is_refused(tiny):
     robot, signals, contact, _ = tiny
     with pytest.raises(
         UsageError,
-        match=r"^joint_model 'constant_jerks' is not one of constant_acceleration, "
-        r"constant_jerk; did you mean 'constant_jerk'\?$",
+        match=r"^joint_model must be one of constant_acceleration, constant_jerk, found "
+        r"'constant_jerks'; did you mean 'constant_jerk'\?$",
     ):
         reconstruct_state(signals, robot, contact, joint_model="constant_jerks")
     with pytest.raises(
-        UsageError, match=r"^velocity_convention 'intervals' is not one of instant, interval;"
+        UsageError,
+        match=r"^velocity_convention must be one of instant, interval, found 'intervals';",
     ):
         reconstruct_state(signals, robot, contact, velocity_convention="intervals")
 

@@ -60,8 +60,9 @@ def log_kind(path: Path) -> tuple[str, Path]:
             f"{path}: directory without metadata.yaml; expected a ROS 2 bag directory "
             f"(metadata.yaml with .db3 or .mcap files); found: {found}"
         )
-    if bag_of(path) != path:
-        return "ros2", bag_of(path)
+    bag = bag_of(path)
+    if bag != path:
+        return "ros2", bag
     suffix = path.suffix.lower()
     kinds = {".mcap": "mcap", ".bag": "ros1", ".csv": "csv"}
     if suffix not in kinds:
