@@ -694,7 +694,8 @@ def test_compiled_number_conversions_are_numpys() -> None:
 @pytest.mark.parametrize("encoding", ["json", "protobuf"])
 def test_a_topic_in_another_encoding_is_named(tmp_path: Path, encoding: str) -> None:
     """A JointState channel in JSON (as Foxglove records) is refused by its encoding; it was
-    taken for CDR and failed as 'Invalid or unsupported CDR encapsulation'."""
+    taken for CDR and failed as 'Invalid or unsupported CDR encapsulation'. inspect lists it
+    as not decoded (it had listed it as a JointState cfest reads)."""
     path = tmp_path / "other.mcap"
     with path.open("wb") as f:
         writer = Writer(f)
@@ -709,3 +710,13 @@ def test_a_topic_in_another_encoding_is_named(tmp_path: Path, encoding: str) -> 
         match=f"^{path}: topic '/joint_states' uses message encoding '{encoding}'; cfest decodes cdr, ros1$",
     ):
         read_log(path, ["/joint_states"])
+    (stats,) = inspect_log(path).topics
+    assert (stats.msgtype, stats.count, stats.decoded, stats.encoding) == (
+        JOINT_STATE,
+        3,
+        False,
+        encoding,
+    )
+    console = Console(file=io.StringIO(), width=200, record=True)
+    render_inspect(inspect_log(path), console)
+    assert f"sensor_msgs/msg/JointState ({encoding}, not decoded)" in console.export_text()

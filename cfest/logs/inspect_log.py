@@ -20,6 +20,7 @@ from rich.table import Table
 from cfest.config import RobotConfig
 from cfest.errors import TOPIC_CUTOFF, close_match
 from cfest.logs.formats import log_kind, read_log, scan_log
+from cfest.logs.mcap_log import ENCODINGS
 from cfest.logs.messages import SPECS
 from cfest.logs.roles import topic_roles
 from cfest.signals import JOINT_STATE
@@ -36,7 +37,9 @@ class TopicStats:
         count: Messages.
         rate_hz: Median message rate [Hz] (0 with fewer than 2 messages).
         largest_gap_s: Largest interval between log times [s].
-        decoded: Whether cfest decodes this type.
+        decoded: Whether cfest decodes this type in this encoding.
+        encoding: The message encoding when cfest decodes none of it (json,
+            protobuf), else "".
     """
 
     topic: str
@@ -45,6 +48,7 @@ class TopicStats:
     rate_hz: float
     largest_gap_s: float
     decoded: bool
+    encoding: str = ""
 
 
 @dataclass(frozen=True, slots=True)
@@ -96,20 +100,25 @@ class InspectReport:
     note: str = ""
 
 
-def _times(path: Path) -> tuple[str, dict[str, tuple[str, np.ndarray]]]:
+def _times(path: Path) -> tuple[str, dict[str, tuple[str, np.ndarray, str]]]:
+    """The format, and per topic its type, log times and unread encoding (see `TopicStats`)."""
     kind, _ = log_kind(path)
     if kind == "csv":
         log = read_log(path)
-        return log.format, {t: (s.msgtype, s.log_time_ns) for t, s in log.streams.items()}
+        return log.format, {t: (s.msgtype, s.log_time_ns, "") for t, s in log.streams.items()}
     scan = scan_log(path, times_only=True)
+    none = np.zeros(0, np.int64)
     return scan.format, {
-        t: (scan.topics[t].msgtype, raw.log_time_ns()) for t, raw in scan.raws.items()
-    } | {
-        t: (i.msgtype, np.zeros(0, np.int64)) for t, i in scan.topics.items() if t not in scan.raws
-    }
+        t: (
+            scan.topics[t].msgtype,
+            raw.log_time_ns(),
+            "" if raw.encoding in ENCODINGS else raw.encoding,
+        )
+        for t, raw in scan.raws.items()
+    } | {t: (i.msgtype, none, "") for t, i in scan.topics.items() if t not in scan.raws}
 
 
-def _stats(topic: str, msgtype: str, stamps: np.ndarray) -> TopicStats:
+def _stats(topic: str, msgtype: str, stamps: np.ndarray, encoding: str) -> TopicStats:
     steps = np.diff(np.sort(stamps)) * 1e-9
     median = float(np.median(steps)) if len(steps) else 0.0
     return TopicStats(
@@ -118,7 +127,8 @@ def _stats(topic: str, msgtype: str, stamps: np.ndarray) -> TopicStats:
         len(stamps),
         1.0 / median if median > 0 else 0.0,
         float(steps.max()) if len(steps) else 0.0,
-        msgtype in SPECS,
+        msgtype in SPECS and not encoding,
+        encoding,
     )
 
 
@@ -130,8 +140,8 @@ def inspect_log(path: str | Path, config: RobotConfig | None = None) -> InspectR
     """
     path = Path(path)
     fmt, times = _times(path)
-    stats = tuple(_stats(t, m, s) for t, (m, s) in sorted(times.items()))
-    stamps = [s for _, s in times.values() if len(s)]
+    stats = tuple(_stats(t, *found) for t, found in sorted(times.items()))
+    stamps = [s for _, s, _ in times.values() if len(s)]
     duration = (
         (max(s.max() for s in stamps) - min(s.min() for s in stamps)) * 1e-9 if stamps else 0.0
     )
@@ -212,7 +222,8 @@ def render_inspect(report: InspectReport, console: Console) -> None:
     for t in report.topics:
         kind = escape(t.msgtype or "?")
         if not t.decoded:
-            kind = f"[dim]{kind} (not decoded)[/dim]"
+            how = f"{escape(t.encoding)}, not decoded" if t.encoding else "not decoded"
+            kind = f"[dim]{kind} ({how})[/dim]"
         table.add_row(
             escape(t.topic), kind, str(t.count), f"{t.rate_hz:.1f}", f"{t.largest_gap_s:.4f}"
         )

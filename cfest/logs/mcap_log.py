@@ -40,7 +40,7 @@ from cfest.logs.scan import (
 from cfest.logs.typestores import builtin_typestore
 from cfest.signals import Stream
 
-_ENCODINGS = ("cdr", "ros1")
+ENCODINGS = ("cdr", "ros1")  # the message encodings cfest decodes
 _SCHEMA_FORMATS = {"ros2msg": "msg", "ros2idl": "idl", "ros1msg": "msg"}
 
 
@@ -122,7 +122,7 @@ def read_mcap_prefix(
 
 def decodable(raw: RawMessages) -> bool:
     """Whether cfest decodes a topic's messages (else only their log times are kept)."""
-    return raw.encoding in _ENCODINGS and raw.msgtype in SPECS
+    return raw.encoding in ENCODINGS and raw.msgtype in SPECS
 
 
 class McapScan:
@@ -203,7 +203,7 @@ class McapScan:
             raw = self.raws[channel.topic] = RawMessages(
                 channel.topic, msgtype, encoding, None, str(self.path)
             )
-            if schema is not None and encoding in _ENCODINGS:
+            if schema is not None and encoding in ENCODINGS:
                 fmt = _SCHEMA_FORMATS.get(schema.encoding, "msg")
                 self.definitions.append((encoding, msgtype, fmt, schema.data.decode()))
         return raw.sink() if decodable(raw) and not self.times_only else times_only_sink(raw)
@@ -227,15 +227,15 @@ class McapScan:
         for topic in sorted(self.wanted):
             info = self.topics[topic]
             raw = self.raws.get(topic)
-            if raw is not None and raw.encoding not in _ENCODINGS:  # before it is taken for CDR
+            if raw is not None and raw.encoding not in ENCODINGS:  # before it is taken for CDR
                 raise LogFormatError(
                     f"{self.path}: topic '{topic}' uses message encoding '{raw.encoding}'; "
-                    f"cfest decodes {', '.join(_ENCODINGS)}"
+                    f"cfest decodes {', '.join(ENCODINGS)}"
                 )
             if raw is None or not decodable(raw):  # only log times were kept, if anything
                 raw = RawMessages(topic, info.msgtype, "cdr", None, str(self.path))
             raws[topic] = raw
-        for encoding in _ENCODINGS:
+        for encoding in ENCODINGS:
             group = [r for r in raws.values() if r.encoding == encoding]
             defs = [d[1:] for d in self.definitions if d[0] == encoding]
             if group:
