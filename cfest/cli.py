@@ -30,9 +30,31 @@ app = typer.Typer(
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,
+    context_settings={"help_option_names": ["-h", "--help"]},
 )
 out = Console()
 RRD_MAGIC = b"RRF"  # the first bytes of every .rrd (then a format digit and Rerun's version)
+
+
+def _print_version(given: bool) -> None:
+    if given:
+        from cfest import __version__
+
+        say(out, f"cfest {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def _options(
+    version: Annotated[
+        bool,
+        typer.Option(
+            "--version", callback=_print_version, is_eager=True, help="Print the version."
+        ),
+    ] = False,
+) -> None:
+    """Estimate the contact forces of position-controlled legged robots from their logs."""
+
 
 RobotOpt = Annotated[
     Path, typer.Option("--robot", "-r", help="Robot config: robot.toml or its folder.")
@@ -487,6 +509,9 @@ def entry() -> None:
     os._exit(code)
 
 
+INTERRUPTED, INTERRUPTED_CODE = "interrupted; no output is left half-written", 130
+
+
 def _run(argv: list[str] | None) -> int:
     try:  # typer >= 0.25 vendors click
         from typer._click.exceptions import ClickException
@@ -504,12 +529,9 @@ def _run(argv: list[str] | None) -> int:
         return 2
     except typer.Exit as err:
         return int(err.exit_code or 0)
-    except typer.Abort:
-        _error("aborted")
-        return 1
-    except KeyboardInterrupt:
-        _error("interrupted")
-        return 130
+    except (typer.Abort, KeyboardInterrupt):  # Ctrl-C, as click on older typer reports it
+        _error(INTERRUPTED)
+        return INTERRUPTED_CODE
     except Exception as err:  # a bug: keep the user's terminal clean, say how to see more
         if os.environ.get("CFEST_DEBUG"):
             raise
@@ -517,6 +539,8 @@ def _run(argv: list[str] | None) -> int:
             f"unexpected {type(err).__name__}: {err} (rerun with CFEST_DEBUG=1 for details; please report it)"
         )
         return 1
+    if code == INTERRUPTED_CODE:  # typer >= 0.25 turns Ctrl-C into this exit code, silently
+        _error(INTERRUPTED)
     return code if isinstance(code, int) else 0
 
 

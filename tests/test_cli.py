@@ -383,3 +383,29 @@ def test_help_keeps_its_units(capsys) -> None:
     text = " ".join(stdout.split())
     assert "Forward speed of the jog in m/s, 0 to 1.1." in text
     assert "Simulated time in seconds." in text
+
+
+def test_ctrl_c_is_one_line_and_leaves_no_output(
+    capsys, biped_jog_log: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Ctrl-C during the work exits 130 with one line; typer had turned it into a silent 130."""
+    import cfest.pipeline
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(cfest.pipeline, "run_estimate", interrupted)
+    out = tmp_path / "o.parquet"
+    code, stdout, stderr = run(capsys, "estimate", biped_jog_log, "--robot", BIPED, "-o", out)
+    assert (code, stdout) == (130, "")
+    assert stderr == "error: interrupted; no output is left half-written\n"
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_version_and_short_help(capsys) -> None:
+    """`cfest --version` prints the package's version; -h is --help (both were 'No such option')."""
+    import cfest
+
+    assert run(capsys, "--version") == (0, f"cfest {cfest.__version__}\n", "")
+    code, stdout, _ = run(capsys, "estimate", "-h")
+    assert code == 0 and "Usage: cfest estimate" in stdout and "--swing-acc" in stdout
