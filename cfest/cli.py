@@ -26,7 +26,6 @@ from cfest.terminal import say
 
 app = typer.Typer(
     name="cfest",
-    help="Estimate the contact forces of position-controlled legged robots from their logs.",
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,
