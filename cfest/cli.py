@@ -21,7 +21,7 @@ from typing import Annotated, Any
 import typer
 from rich.console import Console
 
-from cfest.errors import CfestError, UsageError
+from cfest.errors import CfestError, OutputError, UsageError, check_choice
 from cfest.terminal import say
 
 app = typer.Typer(
@@ -104,9 +104,9 @@ def simulate(
     from cfest.progress import progress_reporter
     from cfest.sim.simulate import simulate as run
 
-    _choice("--noise", noise, ("none", "realistic"))
-    _choice("--gait", gait, ("jog", "bob"))
-    _choice("--controller", controller, ("regulator", "position"))
+    check_choice("--noise", noise, ("none", "realistic"))
+    check_choice("--gait", gait, ("jog", "bob"))
+    check_choice("--controller", controller, ("regulator", "position"))
     if gait == "bob":  # both feet stay down, moved through inverse kinematics alone
         for name in ("speed", "controller"):
             if ctx.get_parameter_source(name).name != "DEFAULT":  # given on the command line
@@ -172,10 +172,10 @@ def estimate(
     from cfest.pipeline import EstimateOptions, run_estimate
     from cfest.progress import progress_reporter
 
-    _choice("--method", method, ("paper", "torque", "momentum"))
-    _choice("--swing-acc", swing_acc, ("reference", "fused", "measured"))
-    _choice("--split", split, ("min_norm", "qp"))
-    _choice("--contact-source", contact_source, ("auto", "switch", "detect"))
+    check_choice("--method", method, ("paper", "torque", "momentum"))
+    check_choice("--swing-acc", swing_acc, ("reference", "fused", "measured"))
+    check_choice("--split", split, ("min_norm", "qp"))
+    check_choice("--contact-source", contact_source, ("auto", "switch", "detect"))
     table_format(output)
     for option, path, suffix in (("--mcap", mcap, ".mcap"), ("--rrd", rrd, ".rrd")):
         if path is not None and path.suffix.lower() != suffix:  # x.bag would read as ROS 1
@@ -247,7 +247,7 @@ def score(
 
     methods = tuple(m.strip() for m in method.split(","))
     for i, m in enumerate(methods):
-        _choice("--method", m, ("paper", "torque", "momentum"))
+        check_choice("--method", m, ("paper", "torque", "momentum"))
         if m in methods[:i]:
             raise UsageError(f"--method: '{m}' is given twice")
     if jobs < 1:
@@ -282,7 +282,6 @@ def view(recording: Annotated[Path, typer.Argument(help="A .rrd file written by 
     """Open a Rerun recording in the viewer."""
     import subprocess
 
-    from cfest.errors import OutputError
     from cfest.recording import RERUN_VERSION, viewer_command
 
     start_work()
@@ -312,7 +311,6 @@ def view(recording: Annotated[Path, typer.Argument(help="A .rrd file written by 
 def _check_display(recording: Path, instead: str = "") -> None:
     """Raises OutputError where the viewer would have no screen (Linux without X or Wayland);
     the message says what to do `instead`, then how to open the recording elsewhere."""
-    from cfest.errors import OutputError
     from cfest.recording import RERUN_VERSION
 
     if sys.platform.startswith("linux") and not (
@@ -324,16 +322,9 @@ def _check_display(recording: Path, instead: str = "") -> None:
         )
 
 
-def _choice(option: str, value: str, choices: tuple[str, ...]) -> None:
-    from cfest.errors import check_choice
-
-    check_choice(option, value, choices)
-
-
 def _check_output(path: Path, force: bool, folder: bool = False) -> None:
     """Check, before the work, that the output `path` (a file, or a `folder`: a ROS 2 bag) can
     be written, by the rules the writer applies (`cfest.logs.atomic.check_target`)."""
-    from cfest.errors import OutputError
     from cfest.logs.atomic import check_target
 
     check_target(path, force, folder=folder)
@@ -351,7 +342,6 @@ def _check_output(path: Path, force: bool, folder: bool = False) -> None:
 def _check_report_folder(folder: Path, force: bool) -> None:
     """Check, before the work, that `folder` can take a report: a folder, made if missing in
     an existing one, whose report.md is replaced only with --force."""
-    from cfest.errors import OutputError
 
     if folder.exists() and not folder.is_dir():
         raise OutputError(f"--report '{folder}' is a file; expected a folder (made if missing)")

@@ -113,9 +113,8 @@ def write_table(path: str | Path, result: Any, overwrite: bool = False) -> None:
         _write(path, overwrite, lambda tmp: _write_parquet(tmp, result.forces, meta))
         return
     table = forces_table(result.forces)
-    meta_path = path.with_name(path.name.removesuffix(path.suffix) + ".meta.json")
     _write(path, overwrite, lambda tmp: table.to_csv(tmp, index=False, float_format="%.9g"))
-    _write(meta_path, True, lambda tmp: tmp.write_text(meta + "\n"))
+    _write(_sidecar(path), True, lambda tmp: tmp.write_text(meta + "\n"))
 
 
 def _write_parquet(path: Path, forces: ForceEstimate, meta: str) -> None:
@@ -163,7 +162,7 @@ def read_table_metadata(path: str | Path) -> dict[str, Any]:
     path = Path(path)
     kind = table_format(path)
     if kind == "csv":
-        path = path.with_name(path.name.removesuffix(path.suffix) + ".meta.json")
+        path = _sidecar(path)
     expected = "a table written by cfest estimate"
     try:
         if kind == "csv":
@@ -176,6 +175,11 @@ def read_table_metadata(path: str | Path) -> dict[str, Any]:
     if stored is None:
         raise LogFormatError(f"'{path}' holds no cfest metadata; expected {expected}")
     return json.loads(stored)
+
+
+def _sidecar(csv_path: Path) -> Path:
+    """Where a CSV table's metadata goes: ``<name>.meta.json`` beside it."""
+    return csv_path.with_name(csv_path.name.removesuffix(csv_path.suffix) + ".meta.json")
 
 
 def _write(path: Path, overwrite: bool, write: Callable[[Path], object]) -> None:

@@ -261,7 +261,8 @@ def without_unlogged(
     switches = [topic for topic in t.contact_switches.values() if topic not in logged]
     drop_switches = bool(switches) and options.contact_source != "switch"
     if drop_switches and options.contact_source == "auto":
-        others = [topic for topic in logged if topic not in config_topics(config)]
+        mapped = config_topics(config)
+        others = [topic for topic in logged if topic not in mapped]
         notes.append(
             f"contact switch topic(s) {', '.join(switches)} not in the log"
             f"{closest_each(switches, others, TOPIC_CUTOFF)}; --contact-source switch makes that an error"
