@@ -3,7 +3,11 @@
 Policy, applied to every stream the config maps (counts go to its `StreamReport`):
 
 1. **Stamps** follow ``config.time_source``; a stream whose header stamps are
-   all zero (a JointTrajectory meaning "now") uses its log times instead.
+   all zero (a JointTrajectory meaning "now") uses its log times instead, as
+   do headerless types. When the joint states' header clock is not the
+   recorder's (simulated time, an unsynchronized robot clock: their median
+   header-minus-log offset exceeds ``windows.max_gap_s``), those log times
+   are moved by that offset onto the header clock (`onto_header_clock`).
 2. **Out of order**: stamps are stably sorted; ``out_of_order`` counts the
    messages stamped earlier than a message before them.
 3. **Duplicates**: of messages with equal stamps the first is kept;
@@ -61,6 +65,7 @@ from cfest.align_clean import (
     TimelineReport,
     clean_stream,
     dejitter,
+    onto_header_clock,
     without_zero_orientation,
 )
 from cfest.align_fields import at_timeline, commands, contacts, efforts, imu, joint_order, truth
@@ -122,12 +127,15 @@ def align(log: RawLog, config: RobotConfig, joint_names: Sequence[str]) -> Signa
     js = streams[config.topics.joint_states]
     if "position" not in js.fields:
         raise DataError(f"topic '{js.topic}' carries no joint positions")
+    shifts: dict[str, int] = {}
+    if config.time_source == "header":
+        streams, shifts = onto_header_clock(streams, js.topic, config.windows.max_gap_s)
     with ThreadPoolExecutor(_workers()) as pool:
         cleaned = _clean_all(streams, js.topic, config, pool)
         if zeros:
-            imu_clean = cleaned[imu_topic]
-            report = dataclasses.replace(imu_clean.report, zero_orientation=zeros)
-            cleaned[imu_topic] = dataclasses.replace(imu_clean, report=report)
+            _amend_report(cleaned, imu_topic, zero_orientation=zeros)
+        for topic, shift in shifts.items():
+            _amend_report(cleaned, topic, clock_shift_s=shift * 1e-9)
         timeline = cleaned[js.topic]
         order = joint_order(js.topic, js.names, joints, config)
         others = [c for tp, c in cleaned.items() if tp != js.topic]
@@ -160,6 +168,12 @@ def align(log: RawLog, config: RobotConfig, joint_names: Sequence[str]) -> Signa
         reports=(report, *(c.report for c in others)),
         segments=segments,
     )
+
+
+def _amend_report(cleaned: dict[str, CleanStream], topic: str, **found: Any) -> None:
+    """`cleaned[topic]` with its report given what alignment found before cleaning."""
+    clean = cleaned[topic]
+    cleaned[topic] = dataclasses.replace(clean, report=dataclasses.replace(clean.report, **found))
 
 
 def _resampled(
@@ -281,6 +295,12 @@ def alignment_notes(signals: SignalSet) -> list[str]:
             )
         elif zeros:
             parts.append(f"{zeros} messages with orientation (0, 0, 0, 0) dropped")
+        shift = getattr(report, "clock_shift_s", 0.0)
+        if shift:
+            parts.append(
+                f"no header stamps; its log times were moved onto the header clock by {shift:+.3f} s "
+                f"(the joint states' median header-minus-log offset)"
+            )
         non_finite = getattr(report, "non_finite", 0) - (zeros if zeros < report.count else 0)
         if non_finite:
             parts.append(f"{non_finite} rows with NaN/Inf dropped")

@@ -34,11 +34,14 @@ class TimelineReport(StreamReport):
         isolated: Lone joint-state samples dropped (rule 6; joint-state stream only).
         zero_orientation: IMU messages whose orientation is (0, 0, 0, 0) (rule 4):
             all of them (`count`) when the IMU has no orientation.
+        clock_shift_s: How far the stream's log times were moved onto the header
+            clock (rule 1, `onto_header_clock`) [s]; 0 when they were not.
     """
 
     non_finite: int = 0
     isolated: int = 0
     zero_orientation: int = 0
+    clock_shift_s: float = 0.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -158,6 +161,37 @@ def _fit_line(run: np.ndarray, tolerance: float, out: np.ndarray) -> bool:
             return False
         out[k] = run[0] + k * step + np.int64(np.round(line))
     return True
+
+
+def onto_header_clock(
+    streams: dict[str, Stream], timeline_topic: str, tolerance_s: float
+) -> tuple[dict[str, Stream], dict[str, int]]:
+    """Streams stamped by their log times moved onto the header clock, when it is another.
+
+    Under ``time_source = "header"`` a stream without header stamps (std_msgs/Bool,
+    Float64MultiArray, or every stamp zero) is stamped with its log times (rule 1).
+    Those run on the recorder's clock. When the timeline stream's header stamps
+    run on another (simulated time, a robot clock the logging computer does
+    not follow), its median header-minus-log offset is further from 0 than
+    `tolerance_s`, and the log times are moved by that offset. A smaller offset,
+    the recorder's own delay, is left as it is.
+
+    Returns:
+        The streams (those moved replaced) and the offset given to each moved
+        topic [ns].
+    """
+    header = streams[timeline_topic].header_stamp_ns
+    if header is None or not header.any():
+        return streams, {}
+    offset = int(np.median(header - streams[timeline_topic].log_time_ns))
+    if abs(offset) <= tolerance_s * 1e9:
+        return streams, {}
+    moved = {
+        topic: dataclasses.replace(stream, log_time_ns=stream.log_time_ns + offset)
+        for topic, stream in streams.items()
+        if stream.header_stamp_ns is None or not stream.header_stamp_ns.any()
+    }
+    return {**streams, **moved}, dict.fromkeys(moved, offset)
 
 
 def without_zero_orientation(stream: Stream) -> tuple[Stream, int]:

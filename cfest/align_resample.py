@@ -166,11 +166,17 @@ class Resampler:
             t0 = t[0]
             non_finite = getattr(clean.report, "non_finite", 0)
             dropped = f"; {non_finite} of its messages hold NaN/Inf and were dropped"
+            apart = src[-1] < t[0] or src[0] > t[-1]
+            clocks = (
+                "; the two do not overlap at all: are they stamped by different clocks? "
+                'time_source = "log" in robot.toml stamps every topic by the recorder\'s clock'
+            )
             raise DataError(
                 f"topic '{clean.stream.topic}' spans {(src[0] - t0) * 1e-9:.3f} to "
                 f"{(src[-1] - t0) * 1e-9:.3f} s but the joint-state timeline spans 0.000 to "
                 f"{(t[-1] - t0) * 1e-9:.3f} s; values are held at most 2 sample periods "
                 f"({tolerance * 1e-9:.3f} s) past a stream's ends{dropped if non_finite else ''}"
+                f"{clocks if apart else ''}"
             )
         i, w = _weights(src, t)
         self._last.value = (clean, i, w)

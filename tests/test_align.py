@@ -241,6 +241,59 @@ def test_bool_switches_hold_previous_value() -> None:
     assert s.contact_switch[:, 1].tolist() == [False, False, False, True, True, True]
 
 
+def _sim_clock_log(delay_ms: float) -> list[Stream]:
+    """Joint states stamped by a clock `delay_ms` behind the recorder's; headerless switches."""
+    log_ms = [0, 2, 4, 6, 8, 10]
+    js = joint_states(log_ms)
+    js = Stream(js.topic, js.msgtype, js.log_time_ns, js.log_time_ns - round(delay_ms * MS),
+                js.fields, js.names)  # fmt: skip
+    t = T0_NS + np.array([0, 5, 9], dtype=np.int64) * MS
+    left = make_stream("/l", BOOL, {"data": np.array([1.0, 0.0, 1.0])}, t)
+    right = make_stream("/r", BOOL, {"data": np.array([0.0, 1.0, 1.0])}, t)
+    return [js, left, right]
+
+
+def test_log_times_moved_onto_another_header_clock() -> None:
+    """Switches stamped by the recorder line up with joint states stamped in simulated time."""
+    switches = {"contact_switches": {"left_foot": "/l", "right_foot": "/r"}}
+    behind_ms = 1.7e12 - 0.2  # simulated time starts near 0; the recorder adds 0.2 ms
+    s = aligned(_sim_clock_log(behind_ms), **switches)
+    assert s.contact_switch[:, 0].tolist() == [True, True, True, False, False, True]
+    reports = {r.topic: r for r in s.reports}
+    assert reports["/l"].clock_shift_s == pytest.approx(-behind_ms * 1e-3, abs=1e-6)
+    assert reports["/joint_states"].clock_shift_s == 0.0
+    assert alignment_notes(s)[0] == (
+        "topic '/l': no header stamps; its log times were moved onto the header clock by "
+        "-1700000000.000 s (the joint states' median header-minus-log offset)"
+    )
+    # The recorder's own delay (within windows.max_gap_s) is left alone...
+    near = aligned(_sim_clock_log(1.0), **switches)
+    assert [r.clock_shift_s for r in near.reports] == [0.0, 0.0, 0.0] and not alignment_notes(near)
+    assert near.contact_switch[:, 0].tolist() == [True, True, True, False, False, True]
+    # ...and so is everything under time_source = "log".
+    config = minimal_config(**switches)
+    fields = {f: getattr(config, f) for f in config.__dataclass_fields__}
+    by_log = type(config)(**{**fields, "time_source": "log"})
+    s = align(raw_log(_sim_clock_log(behind_ms)), by_log, MODEL_JOINTS)
+    assert s.contact_switch[:, 0].tolist() == [True, True, True, False, False, True]
+    assert not alignment_notes(s)
+
+
+def test_streams_on_other_clocks_are_named_as_such() -> None:
+    """A stamped stream on another clock than the timeline's fails with a hint at the clocks."""
+    js = joint_states(list(range(0, 41, 2)))
+    t = T0_NS + np.arange(0, 44, 2, dtype=np.int64) * MS
+    ones = np.ones((len(t), 3))
+    fields = {"angular_velocity": ones, "linear_acceleration": ones}
+    imu = make_stream("/imu", IMU, fields, t, header_ns=t - 3600 * 10**9)  # an hour behind
+    with pytest.raises(DataError, match=r"spans -3600\.000 to -3599\.958 s .*do not overlap at all: "
+                       r"are they stamped by different clocks\? time_source = \"log\""):  # fmt: skip
+        aligned([js, imu], imu="/imu")
+    late = make_stream("/imu", IMU, fields, t + 10 * MS, header_ns=t + 10 * MS)
+    with pytest.raises(DataError, match=r"past a stream's ends$"):  # overlapping: no clock hint
+        aligned([js, late], imu="/imu")
+
+
 def test_edges_hold_within_two_periods_else_error() -> None:
     """A stream starting within 2 sample periods is held; one starting later is a DataError."""
     js = joint_states(list(range(0, 41, 2)))
