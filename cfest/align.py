@@ -9,7 +9,10 @@ Policy, applied to every stream the config maps (counts go to its `StreamReport`
    header-minus-log offset exceeds ``windows.max_gap_s``), those log times
    are moved by that offset onto the header clock (`onto_header_clock`).
 2. **Out of order**: stamps are stably sorted; ``out_of_order`` counts the
-   messages stamped earlier than a message before them.
+   messages stamped earlier than a message before them. Stamps that jump back
+   by more than ``windows.max_gap_s`` between two runs of messages and go on
+   from there are a clock reset, a DataError (`check_no_reset`): sorting
+   would interleave two stretches of the log.
 3. **Duplicates**: of messages with equal stamps the first is kept;
    ``duplicates`` counts the others.
 4. **NaN and Inf**: messages holding a NaN or Inf are dropped
@@ -248,6 +251,7 @@ def _clean_all(
             config.time_source,
             regularize,
             ("position",) if t == js_topic else None,
+            config.windows.max_gap_s,
         )
         for t, s in streams.items()
     ]

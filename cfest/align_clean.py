@@ -218,22 +218,29 @@ def without_zero_orientation(stream: Stream) -> tuple[Stream, int]:
 
 
 def clean_stream(
-    stream: Stream, source: str, regularize: bool = True, checked: Sequence[str] | None = None
+    stream: Stream,
+    source: str,
+    regularize: bool = True,
+    checked: Sequence[str] | None = None,
+    max_back_s: float = float("inf"),
 ) -> CleanStream:
     """Sorted, de-duplicated stamps of the messages whose `checked` fields (None: all) are
     finite, dejittered if `regularize` (rules 1-4 and 7 of `cfest.align`).
 
     Raises:
-        DataError: The stream has no messages.
+        DataError: The stream has no messages, or its clock was reset: its stamps
+            jump back by more than `max_back_s` and stay there (`check_no_reset`).
     """
     stamps = np.asarray(stream.stamps(source), dtype=np.int64)
-    if stream.header_stamp_ns is not None and source == "header" and not stamps.any():
-        stamps = np.asarray(stream.log_time_ns, dtype=np.int64)
+    by_log = stream.header_stamp_ns is None or source != "header"
+    if not by_log and not stamps.any():
+        stamps, by_log = np.asarray(stream.log_time_ns, dtype=np.int64), True
     if len(stamps) == 0:
         raise DataError(f"topic '{stream.topic}' has no messages")
     steps = np.diff(stamps)
     t, rows, out_of_order, duplicates = stamps, None, 0, 0
     if not (steps > 0).all():
+        check_no_reset(stream, steps, max_back_s, "log times" if by_log else "header stamps")
         out_of_order = int(np.sum(stamps[1:] < np.maximum.accumulate(stamps)[:-1]))
         order = np.argsort(stamps, kind="stable")
         first = np.ones(len(order), dtype=bool)
@@ -263,6 +270,36 @@ def clean_stream(
     if dejittered:
         median = float(np.median(np.diff(t)))
     return CleanStream(stream, t, rows, report, median)
+
+
+def check_no_reset(stream: Stream, steps: np.ndarray, max_back_s: float, stamps: str) -> None:
+    """Raise if the stamps jump back by more than `max_back_s` and stay there.
+
+    Messages a little out of order are sorted (rule 2), and a lone wild stamp
+    is dropped later (rule 6): it jumps away and back, or is the first or last
+    message. A clock reset (a simulation restarted, a robot clock set back)
+    jumps back once between two runs of messages and goes on from there, so
+    sorting would interleave two stretches of the log.
+
+    Args:
+        steps: ``np.diff`` of the stream's `stamps` in message order [ns].
+
+    Raises:
+        DataError: Naming the topic, the message and the size of the jump.
+    """
+    tolerance = max_back_s * 1e9
+    far = np.abs(steps) > tolerance
+    for k in np.flatnonzero(steps < -tolerance):
+        # a reset has a run on both sides; a wild stamp is one sample away from both
+        if 0 < k < len(steps) - 1 and not far[k - 1] and not far[k + 1]:
+            other = "header stamps" if stamps == "log times" else "log times"
+            raise DataError(
+                f"topic '{stream.topic}': its {stamps} jump back {-steps[k] * 1e-9:.3f} s at "
+                f"message {k + 2} of {len(steps) + 1} and go on from there: the clock was reset "
+                f"(a simulation restarted?); sorting would interleave two stretches of the log. "
+                f"Stamp by the {other} if they run on: time_source = "
+                f'"{"header" if other == "header stamps" else "log"}" in robot.toml'
+            )
 
 
 def _finite_rows(

@@ -141,6 +141,28 @@ def test_out_of_order_sorted() -> None:
     assert s.reports[0].out_of_order == 1
 
 
+def test_clock_reset_is_an_error_and_wild_stamps_are_not() -> None:
+    """Stamps that jump back and go on from there are a reset; one that jumps away and back
+    is a wild stamp (dropped by rule 6); small reorders are sorted."""
+    ms = [0.0, 2, 4, 6, 8, 10, 12, 14]
+    reset = ms[:4] + [m - 3000.0 for m in ms[4:]]  # set back 3 s after the 4th message
+    with pytest.raises(
+        DataError,
+        match=r"^topic '/joint_states': its header stamps jump back 2\.998 s at message 5 of 8 "
+        r"and go on from there: the clock was reset \(a simulation restarted\?\); sorting would "
+        r"interleave two stretches of the log\. Stamp by the log times if they run on: "
+        r'time_source = "log" in robot.toml$',
+    ):
+        aligned([joint_states(reset)])
+    for wild in (1e6, -1e6):  # far ahead of, or behind, its neighbours
+        s = aligned([joint_states([*ms[:4], wild, *ms[5:]])])
+        assert len(s) == 7 and s.reports[0].isolated == 1
+    for alone in ([1e6, *ms[1:]], [*ms[:-1], -1e6]):  # the first or last message alone
+        assert len(aligned([joint_states(alone)])) == 7
+    late = [0, 2, 4, 6, 8 - 40, 10, 12, 14]  # 40 ms late: within windows.max_gap_s, sorted
+    assert aligned([joint_states(late)]).reports[0].out_of_order == 1
+
+
 def test_non_finite_rows_dropped() -> None:
     """Rows with NaN or Inf joint positions leave the timeline and are counted."""
     position = np.ones((6, 4))

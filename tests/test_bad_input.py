@@ -369,6 +369,9 @@ CASES = [
          r"'/joint_states': 20 duplicate stamps dropped", meta=(r"duplicate",), segments=1),
     Case("out_of_order_stamps", _from(lambda s: restamp(s, IMU_T, lambda t: np.concatenate([t[:500], t[500:510][::-1], t[510:]]), log_time=False)), 0,
          r"'/imu/data': \d+ out-of-order messages sorted", meta=(r"out-of-order",), segments=1),
+    Case("clock_reset", _from(lambda s: [restamp([x], x.topic, lambda t: np.where(t >= t[0] + SECOND, t - SECOND, t), log_time=False)[0] for x in s]), 1,
+         r"topic '/joint_states': its header stamps jump back 0\.999 s at message 1001 of 2000 and go on "
+         r"from there: the clock was reset \(a simulation restarted\?\); .* time_source = \"log\" in robot\.toml$"),
     Case("clock_jump_forward", _from(lambda s: [restamp([x], x.topic, lambda t: np.where(t >= t[0] + SECOND, t + 30 * SECOND, t))[0] for x in s]), 0,
          r"the log splits into 2 segments", meta=(r"2 segments",), segments=2),
     Case("one_wild_stamp", _from(lambda s: restamp(s, JS, lambda t: np.where(np.arange(len(t)) == 1000, t + 3600 * SECOND, t))), 0,
