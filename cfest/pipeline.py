@@ -31,6 +31,7 @@ from cfest.references import fused_acceleration, measured_acceleration, referenc
 from cfest.signals import SignalSet
 from cfest.state import RobotState
 from cfest.timerange import check_contacts, crop_signals, select_contacts
+from cfest.units import unit_notes
 
 Method = Literal["paper", "torque", "momentum"]
 SwingSource = Literal["reference", "measured", "fused"]
@@ -198,6 +199,7 @@ def read_signals(
     notes.extend(alignment_notes(signals))
     del log  # the decoded streams: the aligned copies are all that is used from here
     signals = crop_signals(signals, options.start_s, options.end_s)
+    notes.extend(unit_notes(signals, robot))
     report("align", 1.0)
     return signals
 
