@@ -30,7 +30,7 @@ from cfest.reconstruct import reconstruct_state
 from cfest.references import fused_acceleration, measured_acceleration, reference_acceleration
 from cfest.signals import SignalSet
 from cfest.state import RobotState
-from cfest.timerange import check_contacts, crop_signals, select_contacts
+from cfest.timerange import check_contacts, crop_signals, range_notes, select_contacts
 from cfest.units import unit_notes
 
 Method = Literal["paper", "torque", "momentum"]
@@ -198,6 +198,7 @@ def read_signals(
     signals = align(log, config, robot.joint_names)
     notes.extend(alignment_notes(signals))
     del log  # the decoded streams: the aligned copies are all that is used from here
+    notes.extend(range_notes(signals, options.start_s, options.end_s))
     signals = crop_signals(signals, options.start_s, options.end_s)
     notes.extend(unit_notes(signals, robot))
     report("align", 1.0)

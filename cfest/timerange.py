@@ -43,6 +43,21 @@ def crop_signals(signals: SignalSet, start_s: float | None, end_s: float | None)
     return dataclasses.replace(signals, **changes)
 
 
+def range_notes(signals: SignalSet, start_s: float | None, end_s: float | None) -> list[str]:
+    """A line for each end of the time range that lies outside the log (it was clipped)."""
+    t = signals.time_s
+    notes = []
+    if start_s is not None and start_s < t[0]:
+        notes.append(
+            f"--start {start_s:g} s is before the log's start (0 s): the estimate starts there"
+        )
+    if end_s is not None and end_s > t[-1]:
+        notes.append(
+            f"--end {end_s:g} s is past the log's end ({t[-1]:.3f} s): the estimate ends there"
+        )
+    return notes
+
+
 def check_contacts(names: tuple[str, ...] | None, known: tuple[str, ...]) -> None:
     """Check the contacts a user named (None: all) against the robot's.
 
