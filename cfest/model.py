@@ -197,13 +197,23 @@ def load_model(config: RobotConfig | str | os.PathLike[str]) -> RobotModel:
 
 
 def _build_pinocchio(config: RobotConfig) -> pin.Model:
+    """The URDF's model; a free-flyer base gets its 6-DoF root joint, unless the URDF
+    declares it (a ``floating`` joint from a world link to the base link)."""
     try:
-        if config.base.kind == "free_flyer":
-            return pin.buildModelFromUrdf(str(config.urdf), pin.JointModelFreeFlyer())
-        return pin.buildModelFromUrdf(str(config.urdf))
+        model = pin.buildModelFromUrdf(str(config.urdf))
+        if config.base.kind == "free_flyer" and not _floats(model, config.base.link):
+            model = pin.buildModelFromUrdf(str(config.urdf), pin.JointModelFreeFlyer())
+        return model
     except (RuntimeError, ValueError) as err:
         first = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
         raise ConfigError(f"URDF '{config.urdf}' does not parse: {first}") from err
+
+
+def _floats(model: pin.Model, link: str) -> bool:
+    """Whether `link` hangs from the model's first joint and that joint is a free-flyer."""
+    if model.njoints < 2 or model.joints[1].shortname() != "JointModelFreeFlyer":
+        return False
+    return model.existFrame(link) and model.frames[model.getFrameId(link)].parentJoint == 1
 
 
 def _base_dims(config: RobotConfig, model: pin.Model) -> tuple[int, int]:

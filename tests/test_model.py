@@ -66,6 +66,35 @@ def test_base_link_must_be_root(tmp_path: Path) -> None:
         load_model(parse_config(solo_config(tmp_path, link="FL_FOOT"), tmp_path / "robot.toml"))
 
 
+@pytest.mark.parametrize("kind", ["floating", "fixed"])
+def test_urdf_with_a_world_link(tmp_path: Path, kind: str) -> None:
+    """A URDF that hangs the base from a world link, by its own floating joint or a fixed one
+    (as description packages for simulators do), gives the same free-flyer model."""
+    text = SOLO12.read_text()
+    at = text.index('<link name="base_link"')
+    world = (
+        f'<link name="world"/><joint name="world_to_base" type="{kind}">'
+        '<parent link="world"/><child link="base_link"/></joint>\n'
+    )
+    urdf = tmp_path / "solo12_world.urdf"
+    urdf.write_text(text[:at] + world + text[at:])
+    plain = load_model(parse_config(solo_config(tmp_path), tmp_path / "robot.toml"))
+    robot = load_model(
+        parse_config({**solo_config(tmp_path), "urdf": str(urdf)}, tmp_path / "r.toml")
+    )
+    assert (robot.n_base, robot.nq_base, robot.nv, robot.nq) == (6, 7, 18, 19)
+    assert robot.joint_names == plain.joint_names
+    np.testing.assert_array_equal(robot.joint_idx_q, plain.joint_idx_q)
+    assert robot.mass == pytest.approx(plain.mass, rel=1e-12)
+    rng = np.random.default_rng(0)
+    q, v, a = _random_state(plain, rng)
+    np.testing.assert_allclose(
+        pin.rnea(robot.model, robot.data(), q, v, a),
+        pin.rnea(plain.model, plain.data(), q, v, a),
+        rtol=1e-12, atol=1e-12,
+    )  # fmt: skip
+
+
 def test_missing_contact_frame(tmp_path: Path) -> None:
     """A contact frame the URDF lacks is named with the closest frame."""
     data = solo_config(tmp_path)
