@@ -38,7 +38,7 @@ _MSGDATA, _CHUNK, _CONNECTION = 2, 5, 7
 _MAX_HEADER = 1 << 20  # a record header this long is damage, not data [bytes]
 
 
-class _Damage(Exception):
+class Damage(Exception):
     """A record that cannot be read."""
 
 
@@ -95,28 +95,28 @@ def _messages(path: Path, walk: _Walk) -> Iterator[tuple[int, int, bytes]]:
         while True:
             start = f.tell()
             try:
-                record = _record(f)
+                record = read_record(f)
                 if record is None:
                     walk.stopped = f"the end of the file, byte {walk.size} (no readable index)"
                     return
                 header, data, complete = record
                 if header["op"] == bytes([_CHUNK]):
-                    yield from _inner(_chunk_data(header, data, complete), walk)
+                    yield from _inner(chunk_data(header, data, complete), walk)
                 elif complete:
                     yield from _handle(header, data, walk)
                 if not complete:
-                    raise _Damage("the record is cut short")
-            except _Damage as err:
+                    raise Damage("the record is cut short")
+            except Damage as err:
                 walk.stopped = f"byte {start} of {walk.size} ({err})"
                 return
 
 
 def _inner(buf: BinaryIO, walk: _Walk) -> Iterator[tuple[int, int, bytes]]:
     """The messages of a chunk's records."""
-    while (record := _record(buf)) is not None:
+    while (record := read_record(buf)) is not None:
         header, data, complete = record
         if not complete:
-            raise _Damage("a record inside a chunk is cut short")
+            raise Damage("a record inside a chunk is cut short")
         yield from _handle(header, data, walk)
 
 
@@ -124,55 +124,55 @@ def _handle(header: dict[str, bytes], data: bytes, walk: _Walk) -> Iterator[tupl
     """A message record's message; a connection record goes to `walk`; others are skipped."""
     op = header["op"]
     if op == bytes([_CONNECTION]):
-        conn = _connection(header, data)
+        conn = connection_of(header, data)
         walk.connections.setdefault(conn.id, conn)
     elif op == bytes([_MSGDATA]):
-        cid, stamp = _uint32(header, "conn"), _time(header)
+        cid, stamp = field_uint32(header, "conn"), _time(header)
         if cid not in walk.connections:
-            raise _Damage(f"a message on connection {cid}, which no record defines")
+            raise Damage(f"a message on connection {cid}, which no record defines")
         yield cid, stamp, data
 
 
-def _record(f: BinaryIO) -> tuple[dict[str, bytes], bytes, bool] | None:
+def read_record(f: BinaryIO) -> tuple[dict[str, bytes], bytes, bool] | None:
     """(header fields, data, data complete) of the next record, or None at a clean end."""
     head = f.read(4)
     if not head:
         return None
     if len(head) < 4:
-        raise _Damage("a record header length is cut short")
+        raise Damage("a record header length is cut short")
     (length,) = struct.unpack("<L", head)
     if length > _MAX_HEADER:
-        raise _Damage(f"a record header claims {length} bytes")
+        raise Damage(f"a record header claims {length} bytes")
     blob = f.read(length)
     size = f.read(4)
     if len(blob) < length or len(size) < 4:
-        raise _Damage("a record header is cut short")
-    header = _fields(blob)
+        raise Damage("a record header is cut short")
+    header = header_fields(blob)
     if len(header.get("op", b"")) != 1:
-        raise _Damage("a record header has no op code")
+        raise Damage("a record header has no op code")
     (data_length,) = struct.unpack("<L", size)
     data = f.read(data_length)
     return header, data, len(data) == data_length
 
 
-def _fields(blob: bytes, what: str = "header") -> dict[str, bytes]:
+def header_fields(blob: bytes, what: str = "header") -> dict[str, bytes]:
     """``length, name=value`` fields (a record header, or a connection record's data)."""
     fields: dict[str, bytes] = {}
     pos = 0
     while pos < len(blob):
         if pos + 4 > len(blob):
-            raise _Damage(f"a {what} field length is cut short")
+            raise Damage(f"a {what} field length is cut short")
         (size,) = struct.unpack_from("<L", blob, pos)
         pos += 4
         name, sep, value = blob[pos : pos + size].partition(b"=")
         if pos + size > len(blob) or not sep:
-            raise _Damage(f"a {what} field is malformed")
+            raise Damage(f"a {what} field is malformed")
         fields[name.decode("latin-1")] = value
         pos += size
     return fields
 
 
-def _chunk_data(header: dict[str, bytes], data: bytes, complete: bool) -> BinaryIO:
+def chunk_data(header: dict[str, bytes], data: bytes, complete: bool) -> BinaryIO:
     compression = header.get("compression", b"none").decode("latin-1")
     try:
         if compression == "none":
@@ -183,18 +183,18 @@ def _chunk_data(header: dict[str, bytes], data: bytes, complete: bool) -> Binary
             return BytesIO(LZ4FrameDecompressor().decompress(data))
     except (OSError, RuntimeError, EOFError, ValueError) as err:
         if complete:
-            raise _Damage(f"a {compression} chunk does not decompress: {err}") from err
+            raise Damage(f"a {compression} chunk does not decompress: {err}") from err
         return BytesIO()
-    raise _Damage(f"a chunk uses compression '{compression}'; expected none, bz2 or lz4")
+    raise Damage(f"a chunk uses compression '{compression}'; expected none, bz2 or lz4")
 
 
-def _connection(header: dict[str, bytes], data: bytes) -> Connection:
-    fields = _fields(data, "connection")
+def connection_of(header: dict[str, bytes], data: bytes) -> Connection:
+    fields = header_fields(data, "connection")
     text = {k: v.decode("utf-8", "replace") for k, v in fields.items()}
     if "type" not in text:
-        raise _Damage("a connection record names no message type")
+        raise Damage("a connection record names no message type")
     return Connection(
-        _uint32(header, "conn"),
+        field_uint32(header, "conn"),
         _topic(header.get("topic", fields.get("topic", b"")).decode("utf-8", "replace")),
         normalize_msgtype(text["type"]),
         MessageDefinition(MessageDefinitionFormat.MSG, text.get("message_definition", "")),
@@ -210,16 +210,16 @@ def _topic(name: str) -> str:
     return f"{'/' * name.startswith('/')}{'/'.join(x for x in name.split('/') if x)}"
 
 
-def _uint32(header: dict[str, bytes], name: str) -> int:
+def field_uint32(header: dict[str, bytes], name: str) -> int:
     value = header.get(name, b"")
     if len(value) != 4:
-        raise _Damage(f"a record's '{name}' field is not 4 bytes")
+        raise Damage(f"a record's '{name}' field is not 4 bytes")
     return int(struct.unpack("<L", value)[0])
 
 
 def _time(header: dict[str, bytes]) -> int:
     value = header.get("time", b"")
     if len(value) != 8:
-        raise _Damage("a message record's 'time' field is not 8 bytes")
+        raise Damage("a message record's 'time' field is not 8 bytes")
     sec, nsec = struct.unpack("<LL", value)
     return int(sec) * 1_000_000_000 + int(nsec)

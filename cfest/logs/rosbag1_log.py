@@ -1,4 +1,7 @@
-"""ROS 1 bag files (``.bag``): read through rosbags, write ROS 1 serialized messages.
+"""ROS 1 bag files (``.bag``): read through numpy or rosbags, write ROS 1 serialized messages.
+
+An intact, indexed bag is read chunk by chunk with numpy (`cfest.logs.ros1_direct`);
+any other through rosbags.
 
 Types come from the message definitions stored in the bag's connection
 records, so a bag decodes with the definitions it was recorded with. A bag
@@ -16,6 +19,7 @@ from rosbags.rosbag1 import Reader, Writer
 from cfest.errors import CfestError, LogFormatError, OutputError
 from cfest.logs.atomic import atomic_output
 from cfest.logs.encode import encode_stream, write_in_order
+from cfest.logs.ros1_direct import scan_ros1_direct
 from cfest.logs.ros1_salvage import check_magic, salvage_ros1
 from cfest.logs.scan import Scan, scan_rosbags
 from cfest.logs.typestores import builtin_typestore
@@ -40,6 +44,9 @@ def scan_ros1(
         TopicNotFound: A requested topic is absent.
     """
     check_magic(path)
+    direct = scan_ros1_direct(path, requested, times_only=times_only)
+    if direct is not None:
+        return direct
     try:
         with Reader(path) as reader:
             return scan_rosbags(

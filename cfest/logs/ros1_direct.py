@@ -1,0 +1,276 @@
+"""Read an indexed ROS 1 bag into per-topic buffers with numpy, chunk by chunk.
+
+rosbags reads a bag's index into one Python tuple per message, then yields
+the messages one at a time: about a minute for ten minutes of a 1 kHz robot.
+The bag's own layout allows the same work per chunk instead. A ROS 1 bag
+(v2.0) ends with its index: the connection records, then one chunk info
+record per chunk. Each chunk record is followed by one index data record per
+connection in it, listing every message's time and offset in the
+decompressed chunk, 12 bytes an entry. An offset points at a message data
+record: ``header length, header (op, conn, time), data length, data``. So a
+chunk's index entries are read as one numpy array, and the messages' lengths
+and bytes are gathered at those offsets.
+
+`scan_ros1_direct` gives the same `Scan` as `cfest.logs.scan.scan_rosbags`
+over rosbags' reader (the messages in the same order: by time, ties by
+connection then by place in the file), or None when the bag is not laid out
+as this expects (another version, no index, a record that does not parse);
+the caller then reads it with rosbags, with its errors.
+"""
+
+from __future__ import annotations
+
+import struct
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import BinaryIO
+
+import numpy as np
+
+from cfest.logs.records import RawMessages, TopicInfo
+from cfest.logs.ros1_salvage import (
+    MAGIC,
+    Damage,
+    chunk_data,
+    connection_of,
+    field_uint32,
+    header_fields,
+    read_record,
+)
+from cfest.logs.scan import Scan, attach_types, select_topics
+
+_BAG_HEADER, _INDEX_DATA, _CHUNK, _CHUNK_INFO, _CONNECTION, _MSGDATA = 3, 4, 5, 6, 7, 2
+MIN_PER_CHUNK = 64  # messages per connection and chunk, on average, for this to pay
+_ENTRY = np.dtype([("sec", "<u4"), ("nsec", "<u4"), ("offset", "<u4")])
+
+
+@dataclass(slots=True)
+class _Topic:
+    """One topic's messages as gathered, chunk by chunk, before they are put in order."""
+
+    time: list[np.ndarray] = field(default_factory=list)
+    conn: list[np.ndarray] = field(default_factory=list)  # each message's connection id
+    sizes: list[np.ndarray] = field(default_factory=list)
+    data: list[np.ndarray | None] = field(default_factory=list)
+
+
+def scan_ros1_direct(
+    path: Path, requested: Sequence[str] | None, *, times_only: bool = False
+) -> Scan | None:
+    """The scan of an intact, indexed ROS 1 bag, or None when rosbags should read it.
+
+    Raises:
+        TopicNotFound: A requested topic is absent.
+        DataError: A requested topic has a type cfest does not decode.
+    """
+    try:
+        with path.open("rb") as f:
+            return _scan(f, path, requested, times_only)
+    except (Damage, struct.error, KeyError, ValueError, IndexError, OSError, EOFError):
+        return None
+
+
+def _scan(
+    f: BinaryIO, path: Path, requested: Sequence[str] | None, times_only: bool
+) -> Scan | None:
+    if f.read(len(MAGIC)) != MAGIC:
+        return None
+    header, _ = _read(f, _BAG_HEADER)
+    if header.get("encryptor"):
+        return None
+    index_pos = struct.unpack("<Q", header["index_pos"])[0]
+    conn_count = field_uint32(header, "conn_count")
+    chunk_count = field_uint32(header, "chunk_count")
+    if index_pos == 0 or chunk_count == 0:
+        return None
+    f.seek(index_pos)
+    conns = [connection_of(*_read(f, _CONNECTION)) for _ in range(conn_count)]
+    chunks, counts, pairs = [], dict.fromkeys([c.id for c in conns], 0), 0
+    for _ in range(chunk_count):
+        info, data = _read(f, _CHUNK_INFO)
+        count = field_uint32(info, "count")
+        chunks.append((struct.unpack("<Q", info["chunk_pos"])[0], count))
+        pairs += count
+        listed = np.frombuffer(data, dtype="<u4", count=2 * count).reshape(count, 2).tolist()
+        for conn, messages in listed:
+            counts[conn] = counts.get(conn, 0) + messages
+    if sum(counts.values()) < MIN_PER_CHUNK * pairs:
+        return None  # small chunks: numpy's cost per call outweighs rosbags' per message
+    topics: dict[str, TopicInfo] = {}
+    for conn in conns:
+        old = topics.get(conn.topic)
+        count = counts[conn.id] + (old.count if old else 0)
+        topics[conn.topic] = TopicInfo(conn.topic, conn.msgtype, count)
+    wanted = set(topics) if times_only else select_topics(topics, requested, str(path))
+    topic_of = {c.id: c.topic for c in conns if c.topic in wanted}
+    gathered = _gather(f, chunks, topic_of, counts, times_only)
+    scan = Scan("ros1", topics)
+    definitions = []
+    rank = {c.id: i for i, c in enumerate(conns)}
+    for conn in conns:
+        if conn.topic in wanted and conn.topic not in scan.raws:
+            raw = RawMessages(conn.topic, topics[conn.topic].msgtype, "ros1", None, str(path))
+            scan.raws[conn.topic] = raw
+            definitions.append((raw.msgtype, "msg", conn.msgdef.data or ""))
+    for topic, raw in scan.raws.items():
+        _fill(raw, gathered.get(topic, _Topic()), rank, times_only)
+    if not times_only:
+        attach_types(scan.raws.values(), definitions, True, str(path))
+    return scan
+
+
+def _gather(
+    f: BinaryIO,
+    chunks: list[tuple[int, int]],
+    topic_of: dict[int, str],
+    counts: dict[int, int],
+    times_only: bool,
+) -> dict[str, _Topic]:
+    """The index entries and messages of the connections in `topic_of`, in file order;
+    the index must hold `counts` messages of each connection."""
+    gathered: dict[str, _Topic] = {}
+    indexed = dict.fromkeys(counts, 0)
+    for chunk_pos, conns_in_chunk in chunks:
+        f.seek(chunk_pos)
+        chunk_header, compressed = _read(f, _CHUNK)
+        entries = []
+        for _ in range(conns_in_chunk):
+            index, blob = _read(f, _INDEX_DATA)
+            if index.get("ver") != b"\x01\x00\x00\x00":
+                raise Damage("an index data record of another version")
+            conn, count = field_uint32(index, "conn"), field_uint32(index, "count")
+            if len(blob) != count * _ENTRY.itemsize:
+                raise Damage("an index data record of the wrong length")
+            if conn not in indexed:
+                raise Damage(f"index entries for connection {conn}, which no record defines")
+            indexed[conn] += count
+            if conn in topic_of:
+                entries.append((conn, np.frombuffer(blob, dtype=_ENTRY)))
+        if not entries:
+            continue
+        body = None if times_only else _decompressed(chunk_header, compressed)
+        for conn, entry in entries:
+            into = gathered.setdefault(topic_of[conn], _Topic())
+            into.time.append(entry["sec"].astype(np.int64) * 1_000_000_000 + entry["nsec"])
+            into.conn.append(np.full(len(entry), conn, dtype=np.int64))
+            if body is not None:
+                sizes, data = _messages_at(body, entry["offset"].astype(np.int64), conn)
+                into.sizes.append(sizes)
+                into.data.append(data)
+    if indexed != counts:
+        raise Damage("the chunk infos and the index data disagree on message counts")
+    return gathered
+
+
+def _decompressed(header: dict[str, bytes], compressed: bytes) -> np.ndarray:
+    body = chunk_data(header, compressed, True).getbuffer()
+    data = np.frombuffer(body, dtype=np.uint8)
+    if "size" in header and len(data) != field_uint32(header, "size"):
+        raise Damage("a chunk decompresses to another size than its header says")
+    return data
+
+
+def _messages_at(body: np.ndarray, offsets: np.ndarray, conn: int) -> tuple[np.ndarray, np.ndarray]:
+    """(sizes, bytes back to back) of the message data records at `offsets` in a chunk."""
+    if len(offsets) == 0:
+        return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.uint8)
+    if offsets.max() + 8 > len(body):
+        raise Damage("an index entry points past its chunk")
+    header_len = _uint32_at(body, offsets)
+    if (header_len != header_len[0]).any():
+        raise Damage("message headers of one connection differ in length")
+    first = int(offsets[0]) + 4
+    blob = body[first : first + int(header_len[0])].tobytes()
+    fields = header_fields(blob)
+    if fields.get("op") != bytes([_MSGDATA]) or field_uint32(fields, "conn") != conn:
+        raise Damage("an index entry does not point at a message of its connection")
+    # Every header laid out as the first: its op and conn values where the first has them.
+    at = _value_offsets(blob)
+    op = body[offsets + 4 + at["op"]]
+    if (op != _MSGDATA).any() or (_uint32_at(body, offsets + 4 + at["conn"]) != conn).any():
+        raise Damage("an index entry does not point at a message of its connection")
+    size_at = offsets + 4 + header_len
+    if size_at.max() + 4 > len(body):
+        raise Damage("a message header runs past its chunk")
+    sizes = _uint32_at(body, size_at)
+    start = size_at + 4
+    if (start + sizes).max() > len(body):
+        raise Damage("a message runs past its chunk")
+    steps = np.diff(start)
+    if (sizes == sizes[0]).all() and len(start) > 1 and (steps == steps[0]).all() and steps[0] > 0:
+        # a fixed layout, written at a fixed stride (every cycle writes the same topics)
+        rows = np.lib.stride_tricks.as_strided(
+            body[int(start[0]) :], shape=(len(start), int(sizes[0])), strides=(int(steps[0]), 1)
+        )
+        data = rows.reshape(-1)  # a copy: the rows are not contiguous
+    elif (sizes == sizes[0]).all():  # a fixed layout: one 2-D gather
+        data = body[start[:, None] + np.arange(int(sizes[0]))].reshape(-1)
+    else:
+        ends = np.cumsum(sizes)
+        index = np.arange(int(ends[-1])) + np.repeat(start - (ends - sizes), sizes)
+        data = body[index]
+    return sizes, data
+
+
+def _value_offsets(blob: bytes) -> dict[str, int]:
+    """Where each ``length, name=value`` field's value starts in a record header."""
+    at, pos = {}, 0
+    while pos < len(blob):
+        (size,) = struct.unpack_from("<L", blob, pos)
+        name = blob[pos + 4 : pos + 4 + size].partition(b"=")[0]
+        at[name.decode("latin-1")] = pos + 4 + len(name) + 1
+        pos += 4 + size
+    return at
+
+
+def _uint32_at(body: np.ndarray, at: np.ndarray) -> np.ndarray:
+    """(N,) int64 little-endian uint32 values at byte offsets `at` of `body`."""
+    return body[at[:, None] + np.arange(4)].copy().view("<u4").reshape(-1).astype(np.int64)
+
+
+def _fill(raw: RawMessages, got: _Topic, rank: dict[int, int], times_only: bool) -> None:
+    """`raw` given the topic's messages in rosbags' order: by time, then connection, then file."""
+    if not got.time:
+        return
+    time = np.concatenate(got.time)
+    conn = np.concatenate(got.conn)
+    order = None
+    if len(np.unique(conn)) > 1 or (np.diff(time) < 0).any():
+        places = np.vectorize(rank.__getitem__, otypes=[np.int64])(conn)
+        order = np.lexsort((np.arange(len(time)), places, time))
+        time = time[order]
+    raw.log_time.frombytes(time.astype(np.int64).tobytes())
+    if times_only:
+        return
+    sizes = np.concatenate(got.sizes)
+    raw.data = bytearray(int(sizes.sum()))
+    into = np.frombuffer(raw.data, dtype=np.uint8)
+    if order is None:  # the usual bag: each chunk's bytes copied once, into place
+        at = 0
+        for i, piece in enumerate(got.data):
+            into[at : at + len(piece)] = piece
+            at += len(piece)
+            got.data[i] = None  # let each piece go once copied: the topic is held once
+    else:
+        data = np.concatenate(got.data)
+        ends = np.cumsum(sizes)
+        starts = ends - sizes
+        sizes = sizes[order]
+        new_ends = np.cumsum(sizes)
+        into[:] = data[
+            np.arange(int(new_ends[-1])) + np.repeat(starts[order] - (new_ends - sizes), sizes)
+        ]
+    got.data.clear()
+    raw.sizes.frombytes(sizes.astype(np.int64).tobytes())
+
+
+def _read(f: BinaryIO, op: int) -> tuple[dict[str, bytes], bytes]:
+    """The next record's header fields and data; it must be an `op` record, whole."""
+    record = read_record(f)
+    if record is None:
+        raise Damage("the file ends where a record was expected")
+    header, data, complete = record
+    if header["op"] != bytes([op]) or not complete:
+        raise Damage(f"expected a whole record of op {op}")
+    return header, data
