@@ -720,3 +720,38 @@ def test_a_topic_in_another_encoding_is_named(tmp_path: Path, encoding: str) -> 
     console = Console(file=io.StringIO(), width=200, record=True)
     render_inspect(inspect_log(path), console)
     assert f"sensor_msgs/msg/JointState ({encoding}, not decoded)" in console.export_text()
+
+
+def test_mcap_bag_is_read_as_its_mcap_file(
+    written: dict[str, Path], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A ROS 2 bag in one MCAP file is read by the MCAP reader (the same streams as through
+    rosbags); a bag whose messages rosbag2 compressed goes through rosbags."""
+    from rosbags.rosbag2 import CompressionFormat, CompressionMode, Reader, Writer
+
+    import cfest.logs.formats as formats
+    from cfest.logs.rosbag2_log import STORAGES
+
+    bag = written["ros2-mcap"]
+    reference = formats.scan_log(bag)
+    with monkeypatch.context() as patch:
+        patch.setattr(formats, "scan_log", lambda *a, **k: pytest.fail("read through rosbags"))
+        log = read_log(bag)
+    assert log.format == "ros2-mcap" and log.path == bag and log.topics == reference.topics
+    assert set(log.streams) == set(reference.raws)
+    for topic, raw in reference.raws.items():
+        assert_streams_equal(log.streams[topic], decode_stream(raw))
+
+    compressed = tmp_path / "compressed"
+    with Reader(bag) as reader:
+        writer = Writer(compressed, version=8, storage_plugin=STORAGES["mcap"])
+        writer.set_compression(CompressionMode.MESSAGE, CompressionFormat.ZSTD)
+        with writer:
+            out = {c.id: writer.add_connection(c.topic, c.msgtype, msgdef=c.msgdef.data,
+                                               rihs01=c.digest) for c in reader.connections}  # fmt: skip
+            for c, stamp, data in reader.messages():
+                writer.write(out[c.id], stamp, data)
+    assert formats._read_mcap_bag(compressed, None) is None
+    log = read_log(compressed)
+    for topic, raw in reference.raws.items():
+        assert_streams_equal(log.streams[topic], decode_stream(raw))

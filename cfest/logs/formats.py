@@ -21,8 +21,8 @@ from __future__ import annotations
 from collections.abc import Iterable, Sequence
 from pathlib import Path
 
-from cfest.errors import LogFormatError, OutputError
-from cfest.logs.mcap_direct import read_mcap
+from cfest.errors import CfestError, LogFormatError, OutputError
+from cfest.logs.mcap_direct import read_mcap, read_mcap_direct
 from cfest.logs.mcap_log import scan_mcap, write_mcap
 from cfest.logs.messages import decode_stream
 from cfest.logs.records import RawLog, TopicRequest
@@ -133,10 +133,33 @@ def read_log(
         return read_csv_log(target, requested)
     if kind == "mcap":
         scan, streams = read_mcap(target, requested, salvage=salvage)
-    else:
-        scan = scan_log(target, requested, salvage=salvage)
-        streams = {topic: decode_stream(raw) for topic, raw in scan.raws.items()}
+        return RawLog(target, scan.format, scan.topics, streams, scan.salvaged)
+    if kind == "ros2":
+        direct = _read_mcap_bag(target, requested)
+        if direct is not None:
+            return direct
+    scan = scan_log(target, requested, salvage=salvage)
+    streams = {topic: decode_stream(raw) for topic, raw in scan.raws.items()}
     return RawLog(target, scan.format, scan.topics, streams, scan.salvaged)
+
+
+def _read_mcap_bag(bag: Path, requested: Sequence[str] | None) -> RawLog | None:
+    """A ROS 2 bag stored in one intact, indexed MCAP file, read as that file
+    (`cfest.logs.mcap_direct`); None for any other bag, and for any problem, which
+    rosbags then reads and reports in the bag's own terms."""
+    from cfest.logs.rosbag2_log import bag_layout
+
+    try:
+        storage, files, compression = bag_layout(bag)
+        if storage != "mcap" or len(files) != 1 or files[0].suffix != ".mcap" or compression:
+            return None  # several files, or messages or the file compressed by rosbag2
+        direct = read_mcap_direct(files[0], requested)
+    except (CfestError, OSError):
+        return None
+    if direct is None:
+        return None
+    scan, streams = direct
+    return RawLog(bag, "ros2-mcap", scan.topics, streams)
 
 
 def names_a_bag_folder(path: str | Path) -> bool:

@@ -37,12 +37,23 @@ def bag_files(path: Path) -> tuple[str, list[Path]]:
     Raises:
         LogFormatError: metadata.yaml cannot be read or is not a bag's metadata.
     """
+    storage, files, _ = bag_layout(path)
+    return storage, files
+
+
+def bag_layout(path: Path) -> tuple[str, list[Path], str]:
+    """`bag_files`, and the bag's compression mode (``""``, ``file`` or ``message``).
+
+    Raises:
+        LogFormatError: metadata.yaml cannot be read or is not a bag's metadata.
+    """
     source = path / "metadata.yaml"
     try:
         data = YAML(typ="safe").load(source.read_text(encoding="utf-8"))
         info = data["rosbag2_bagfile_information"]
         storage = str(info.get("storage_identifier") or "sqlite3")
         files = [path / PurePath(str(p)).name for p in info["relative_file_paths"]]
+        compression = str(info.get("compression_mode") or "").lower()
     except (OSError, UnicodeDecodeError) as err:
         raise LogFormatError(f"{path}: cannot read metadata.yaml: {err}") from err
     except Exception as err:  # ruamel YAMLError, or a document of another shape
@@ -50,7 +61,7 @@ def bag_files(path: Path) -> tuple[str, list[Path]]:
             f"{source}: not a ROS 2 bag's metadata ({type(err).__name__}: {err}); expected a "
             "'rosbag2_bagfile_information' mapping with 'relative_file_paths'"
         ) from err
-    return storage, files
+    return storage, files, compression
 
 
 def scan_ros2(
