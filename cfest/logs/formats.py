@@ -151,8 +151,10 @@ def _read_mcap_bag(bag: Path, requested: Sequence[str] | None) -> RawLog | None:
 
     try:
         storage, files, compression = bag_layout(bag)
-        if storage != "mcap" or len(files) != 1 or files[0].suffix != ".mcap" or compression:
-            return None  # several files, or messages or the file compressed by rosbag2
+        if storage != "mcap" or len(files) != 1 or files[0].suffix != ".mcap":
+            return None  # another storage, or several files
+        if compression not in ("", "none"):
+            return None  # messages, or the file, compressed by rosbag2
         direct = read_mcap_direct(files[0], requested)
     except (CfestError, OSError):
         return None

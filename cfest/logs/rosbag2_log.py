@@ -1,8 +1,8 @@
 """ROS 2 bags (a directory with ``metadata.yaml``), sqlite3 or mcap storage.
 
 Read through rosbags (a bag of one MCAP file, uncompressed by rosbag2, is read
-as that file by `cfest.logs.formats.read_log`); types come from the definitions stored in the bag
-(mcap schemas, or the sqlite3 ``message_definitions`` table of recent bags),
+as that file by `cfest.logs.formats.read_log`); types come from the definitions
+stored in the bag (mcap schemas, or the sqlite3 ``message_definitions`` table of recent bags),
 else from rosbags' built-in ROS 2 Humble definitions. A bag whose storage files
 are cut short is read as far as they go on request (salvage). Written with rosbags
 (bag version 9), CDR messages; the bag directory appears atomically.
