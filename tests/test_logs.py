@@ -755,3 +755,49 @@ def test_mcap_bag_is_read_as_its_mcap_file(
     log = read_log(compressed)
     for topic, raw in reference.raws.items():
         assert_streams_equal(log.streams[topic], decode_stream(raw))
+
+
+_TIME_TEXT = st.one_of(
+    st.text(alphabet="0123456789.+- e\t", min_size=0, max_size=24),
+    st.builds(
+        lambda s, w, f: f"{s}{w}.{f}",
+        st.sampled_from(["", "-", "+", " ", "- "]),
+        st.integers(0, 10**11).map(str),
+        st.text(alphabet="0123456789", max_size=14),
+    ),
+    st.sampled_from(["1e9", "\u00a01.5", "\u0661.5", "9223372036.854775807", "9223372037.0"]),
+)
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.lists(_TIME_TEXT, min_size=1, max_size=6))
+def test_csv_times_parse_as_the_exact_reader_does(texts: list[str]) -> None:
+    """The vectorized column parser gives parse_ns's numbers, or its error."""
+    import pyarrow as pa
+
+    from cfest.logs.csv_columns import parse_ns, parse_ns_array
+
+    try:
+        want: np.ndarray | str = parse_ns(texts, "x.csv")
+    except LogFormatError as err:
+        want = str(err)
+    try:
+        got: np.ndarray | str = parse_ns_array(pa.array(texts, type=pa.string()), "x.csv")
+    except LogFormatError as err:
+        got = str(err)
+    if isinstance(want, str):
+        assert got == want
+    else:
+        assert isinstance(got, np.ndarray) and got.dtype == np.int64
+        assert got.tolist() == want.tolist()
+
+
+def test_csv_decimal_times_take_the_vectorized_path(monkeypatch: pytest.MonkeyPatch) -> None:
+    import pyarrow as pa
+
+    from cfest.logs import csv_columns
+
+    monkeypatch.setattr(csv_columns, "parse_ns", lambda *a: pytest.fail("per-row parse"))
+    texts = pa.array(["1700000000.123456789", "-0.5", " 2. ", ".0000000015", "3"])
+    got = csv_columns.parse_ns_array(texts, "x.csv")
+    assert got.tolist() == [1700000000123456789, -500000000, 2000000000, 2, 3000000000]

@@ -52,6 +52,44 @@ def parse_ns(texts: list[str], source: str) -> np.ndarray:
 
 
 _MAX_NS = 2**63 - 1  # int64 nanoseconds
+# The decimals `parse_ns` reads exactly, in ASCII (RE2's \s and \d are ASCII only).
+_DECIMAL_ARROW = r"^[ \t\n\r\f\v]*[+-]?([0-9]+\.?[0-9]*|\.[0-9]+)[ \t\n\r\f\v]*$"
+_PARTS_ARROW = r"^[+-]?(?P<whole>[0-9]*)(?:\.(?P<frac>[0-9]*))?$"
+
+
+def parse_ns_array(texts: pa.Array | pa.ChunkedArray, source: str) -> np.ndarray:
+    """`parse_ns` of a column of texts (no nulls), in Arrow's compute kernels.
+
+    The usual column, decimals within int64 nanoseconds, is parsed without a
+    Python object per row; any other (scientific notation, non-ASCII digits or
+    spaces, a text that is not a number, a time out of range) goes through
+    `parse_ns`, for its exact rounding and its error naming the row.
+    """
+    if len(texts) == 0:
+        return np.zeros(0, dtype=np.int64)
+    if not pc.all(pc.match_substring_regex(texts, _DECIMAL_ARROW)).as_py():
+        return parse_ns(texts.to_pylist(), source)
+    parts = pc.extract_regex(pc.utf8_trim_whitespace(texts), _PARTS_ARROW)
+    whole = pc.struct_field(parts, "whole")
+    frac = pc.struct_field(parts, "frac")
+    if pc.max(pc.utf8_length(whole)).as_py() > 10:
+        return parse_ns(texts.to_pylist(), source)  # past int64 nanoseconds, or close: exactly
+    seconds = _int64(pc.if_else(pc.equal(whole, ""), "0", whole))
+    if (seconds >= _MAX_NS // 1_000_000_000).any():
+        return parse_ns(texts.to_pylist(), source)
+    nine = _int64(pc.utf8_rpad(pc.utf8_slice_codeunits(frac, 0, 9), 9, "0"))
+    up = _flags(pc.greater_equal(pc.utf8_slice_codeunits(frac, 9, 10), "5"))
+    ns = seconds * 1_000_000_000 + nine + up
+    negative = _flags(pc.starts_with(pc.utf8_trim_whitespace(texts), "-"))
+    return np.where(negative, -ns, ns)
+
+
+def _int64(texts: pa.Array | pa.ChunkedArray) -> np.ndarray:
+    return np.asarray(pc.cast(texts, pa.int64()).to_numpy(zero_copy_only=False), dtype=np.int64)
+
+
+def _flags(values: pa.Array | pa.ChunkedArray) -> np.ndarray:
+    return np.asarray(values.to_numpy(zero_copy_only=False), dtype=bool)
 
 
 def stream_columns(stream: Stream) -> dict[str, np.ndarray | list[str]]:
@@ -119,10 +157,12 @@ def _not_a_number(table: pa.Table, column: str) -> str:
 
 
 def _first_text(table: pa.Table, column: str | None, rows: np.ndarray) -> str:
+    """The column's first non-empty text in the given rows, else ""."""
     if column is None:
         return ""
-    values = [v for v in np.asarray(table.column(column).to_pylist(), dtype=object)[rows] if v]
-    return str(values[0]) if values else ""
+    values = table.column(column).take(np.flatnonzero(rows)).drop_null()
+    values = values.filter(pc.greater(pc.utf8_length(values), 0))
+    return str(values[0].as_py()) if len(values) else ""
 
 
 def topic_stream(
@@ -172,9 +212,9 @@ def _header_stamps(
 ) -> np.ndarray:
     header = log_time.copy()
     if schema.STAMP in suffixes:
-        texts = np.asarray(table.column(suffixes[schema.STAMP]).to_pylist(), dtype=object)[rows]
-        given = np.array([v is not None for v in texts], dtype=bool)
-        header[given] = parse_ns([str(v) for v in texts[given]], source)
+        texts = table.column(suffixes[schema.STAMP]).take(np.flatnonzero(rows))
+        given = ~_flags(pc.is_null(texts))
+        header[given] = parse_ns_array(texts.filter(pa.array(given)), source)
     elif f"{schema.STAMP}/sec" in suffixes and f"{schema.STAMP}/nanosec" in suffixes:
         sec = _numbers(table, suffixes[f"{schema.STAMP}/sec"], source)[rows]
         nsec = _numbers(table, suffixes[f"{schema.STAMP}/nanosec"], source)[rows]

@@ -33,7 +33,7 @@ from cfest.logs.atomic import atomic_output
 from cfest.logs.csv_columns import (
     TEXT_COLUMN,
     format_ns,
-    parse_ns,
+    parse_ns_array,
     present_rows,
     stream_columns,
     topic_stream,
@@ -56,11 +56,11 @@ def read_csv_log(path: Path, requested: Sequence[str] | None) -> RawLog:
     """
     columns = _header(path)
     table = _read_table(path, columns)
-    times = table.column(schema.TIME).to_pylist()
-    if any(t is None for t in times):
-        row = times.index(None) + 2
+    times = table.column(schema.TIME)
+    if times.null_count:
+        row = int(np.argmax(times.is_null().to_numpy(zero_copy_only=False))) + 2
         raise LogFormatError(f"{path}: line {row} has no {schema.TIME} value")
-    log_time = parse_ns(times, str(path))
+    log_time = parse_ns_array(times, str(path))
     discovered = schema.discover_topics(columns)
     topics = list(requested) if requested is not None else discovered
     groups = _group_columns(columns, topics, discovered)
