@@ -22,7 +22,8 @@ from cfest.signals import FLOAT64_MULTI_ARRAY, JOINT_TRAJECTORY
 def joint_order(
     topic: str, log_names: Sequence[str], joint_names: tuple[str, ...], config: RobotConfig
 ) -> np.ndarray:
-    """Column of each model joint in the log's joint order (names mapped by joint_map).
+    """Column of each model joint in the log's joint order (names mapped by joint_map;
+    the log joints in ``config.ignore_joints`` may be extra).
 
     Raises:
         ModelMismatch: The log names no joints, one twice, or not the model's.
@@ -40,12 +41,21 @@ def joint_order(
             f"log joints: {list(log_names)}"
         )
     missing = [j for j in joint_names if j not in mapped]
-    extra = [m for m in mapped if m not in joint_names]
+    ignored = set(config.ignore_joints)
+    extra = [
+        m
+        for n, m in zip(log_names, mapped, strict=True)
+        if m not in joint_names and n not in ignored
+    ]
     if missing or extra:
+        hint = (
+            "; to leave out log joints the URDF lacks, list them in ignore_joints" if extra else ""
+        )
         raise ModelMismatch(
             f"topic '{topic}' and the model disagree on joints: model joints missing from the "
             f"log: {missing or 'none'}; log joints not in the model: {extra or 'none'}; "
             f"log joints (URDF names via joint_map): {mapped}; model joints: {list(joint_names)}"
+            f"{hint}"
         )
     return np.array([mapped.index(j) for j in joint_names], dtype=np.int64)
 

@@ -200,6 +200,7 @@ class RobotConfig:
     force_sensors: tuple[ForceSensorConfig, ...] = ()
     filter: FilterConfig = field(default_factory=FilterConfig)
     windows: WindowConfig = field(default_factory=WindowConfig)
+    ignore_joints: tuple[str, ...] = ()  # log joints the URDF lacks, left out (log names)
 
     @property
     def contact_names(self) -> tuple[str, ...]:
@@ -371,6 +372,7 @@ def parse_config(data: dict[str, Any], path: Path) -> RobotConfig:
     )
     time_source = root.choice("time_source", ("header", "log"), "header")
     joint_map = root.string_map("joint_map")
+    ignore_joints = root.strings("ignore_joints", ())
     force_sensors = _parse_force_sensors(root.take("force_sensors", list, []), path, contacts)
     filter_cfg = _parse_filter(root.table("filter"))
     windows = _parse_windows(root.table("windows"))
@@ -385,6 +387,7 @@ def parse_config(data: dict[str, Any], path: Path) -> RobotConfig:
         topics=topics,
         time_source=time_source,
         joint_map=joint_map,
+        ignore_joints=ignore_joints,
         force_sensors=force_sensors,
         filter=filter_cfg,
         windows=windows,

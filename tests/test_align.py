@@ -374,6 +374,28 @@ def test_joint_mismatch_lists_both_sides() -> None:
         align(raw_log([joint_states([0, 2])]), minimal_config(), MODEL_JOINTS[:3])
 
 
+def test_ignore_joints_leaves_out_log_joints_the_urdf_lacks() -> None:
+    """An extra log joint is refused with a hint at ignore_joints, and left out when listed."""
+    position = np.arange(2 * 4, dtype=float).reshape(2, 4)
+    log = raw_log([joint_states([0, 2], position)])
+    model = MODEL_JOINTS[:3]  # the log's fourth joint, right_knee, is the extra one
+    with pytest.raises(
+        ModelMismatch,
+        match=r"log joints not in the model: \['right_knee'\]; .*; to leave out log joints the "
+        r"URDF lacks, list them in ignore_joints$",
+    ):
+        align(log, minimal_config(), model)
+    config = minimal_config()
+    fields = {f: getattr(config, f) for f in config.__dataclass_fields__}
+    ignoring = type(config)(**{**fields, "ignore_joints": ("right_knee",)})
+    s = align(log, ignoring, model)
+    assert s.joint_names == model
+    mapped = [config.urdf_joint_name(j) for j in LOG_JOINTS]  # l_hip is left_hip
+    np.testing.assert_array_equal(s.joint_position, position[:, [mapped.index(j) for j in model]])
+    with pytest.raises(ModelMismatch, match=r"model joints missing from the log: \['ankle'\]"):
+        align(log, ignoring, (*MODEL_JOINTS, "ankle"))  # it does not excuse a missing joint
+
+
 def test_missing_mapped_topic() -> None:
     """A mapped topic absent from the log is TopicNotFound naming its role and the topics."""
     with pytest.raises(

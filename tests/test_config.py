@@ -40,6 +40,10 @@ def test_parses_typed_records(folder: Path) -> None:
     assert cfg.imu.xyz == (0.1, 0.0, 0.0)
     assert cfg.windows.touchdown_s == 0.020
     assert cfg.time_source == "header"
+    assert cfg.ignore_joints == ()
+    assert parse_config(_config(ignore_joints=["head"]), folder / "r.toml").ignore_joints == (
+        "head",
+    )
 
 
 def test_bundled_biped_config_loads() -> None:
@@ -76,6 +80,9 @@ def test_bundled_biped_config_loads() -> None:
             r"missing required key 'force_sensors\[0\].topic'",
         ),
         ({"windows": {"touchdown_s": "20ms"}}, r"windows.touchdown_s' must be float"),
+        ({"ignore_joint": ["head"]}, r"unknown key 'ignore_joint'; did you mean 'ignore_joints'\?"),
+        ({"ignore_joints": "head"}, r"key 'ignore_joints' must be list, found str"),
+        ({"ignore_joints": ["head", 3]}, r"key 'ignore_joints' must be a list of strings"),
     ],
 )
 def test_mistakes_name_the_key(folder: Path, overrides: dict, message: str) -> None:
