@@ -801,3 +801,17 @@ def test_csv_decimal_times_take_the_vectorized_path(monkeypatch: pytest.MonkeyPa
     texts = pa.array(["1700000000.123456789", "-0.5", " 2. ", ".0000000015", "3"])
     got = csv_columns.parse_ns_array(texts, "x.csv")
     assert got.tolist() == [1700000000123456789, -500000000, 2000000000, 2, 3000000000]
+
+
+def test_inspect_does_not_count_ignored_joints_as_extra(
+    written: dict[str, Path], tmp_path: Path
+) -> None:
+    urdf = tmp_path / "robot.urdf"
+    joints = "".join(f'<joint name="{j}" type="revolute"/>' for j in MODEL_JOINTS[:3])
+    urdf.write_text(f'<robot name="r">{joints}<joint name="base_x" type="prismatic"/></robot>')
+    base = robot_config()
+    fields = {f: getattr(base, f) for f in base.__dataclass_fields__}
+    plain = type(base)(**{**fields, "urdf": urdf})
+    assert inspect_log(written["mcap"], plain).joints_extra == ("right_knee",)
+    ignoring = type(base)(**{**fields, "urdf": urdf, "ignore_joints": ("right_knee",)})
+    assert inspect_log(written["mcap"], ignoring).joints_extra == ()
