@@ -19,6 +19,7 @@ from typing import Any, Literal
 from xml.etree import ElementTree
 
 from cfest.errors import ConfigError, closest
+from cfest.packages import is_package_url, package_file
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -395,11 +396,14 @@ def parse_config(data: dict[str, Any], path: Path) -> RobotConfig:
 
 
 def _urdf(path: Path, name: str) -> Path:
-    """The URDF a config names, checked to exist and to be well-formed XML with a <robot> root.
+    """The URDF a config names (a path relative to the config, or a ``package://`` URL),
+    checked to exist and to be well-formed XML with a <robot> root.
 
     The check happens here, before the model loads it, so that a broken file is
     reported in one line (the URDF parser prints to the terminal on its own).
     """
+    if is_package_url(name):
+        return _check_urdf(path, _package_urdf(path, name))
     try:
         urdf = (path.parent / name).resolve()
         exists = urdf.is_file()
@@ -407,6 +411,29 @@ def _urdf(path: Path, name: str) -> Path:
         raise ConfigError(f"{path}: key 'urdf' is not a usable path: {name!r} ({err})") from err
     if not exists:
         raise ConfigError(f"{path}: key 'urdf' names '{urdf}', which does not exist")
+    return _check_urdf(path, urdf)
+
+
+def _package_urdf(path: Path, url: str) -> Path:
+    """The file a ``package://`` URL names (`cfest.packages`), which must exist."""
+    try:
+        urdf, looked = package_file(url)
+    except ValueError as err:
+        raise ConfigError(f"{path}: key 'urdf': {err}") from err
+    if urdf is None:
+        name = url[len("package://") :].split("/")[0]
+        places = ", ".join(str(p) for p in looked[:6]) + (", ..." if len(looked) > 6 else "")
+        raise ConfigError(
+            f"{path}: key 'urdf' names package '{name}', which is not installed where cfest "
+            f"looks (ROS_PACKAGE_PATH, AMENT_PREFIX_PATH, this Python's share folders): {places}"
+        )
+    if not urdf.is_file():
+        raise ConfigError(f"{path}: key 'urdf' names '{urdf}', which does not exist")
+    return urdf.resolve()
+
+
+def _check_urdf(path: Path, urdf: Path) -> Path:
+    """`urdf`, checked to be well-formed XML with a <robot> root."""
     try:
         root = ElementTree.parse(urdf).getroot()
     except (ElementTree.ParseError, OSError) as err:
