@@ -84,7 +84,7 @@ def test_joints_reordered_and_mapped(streams: list[Stream], config) -> None:  # 
     # A string names one model joint, not one per character.
     with pytest.raises(
         ModelMismatch,
-        match=r"model joints missing from the log: none; .*model joints: \['left_hip'\]$",
+        match=r"model joints missing from the log: none; .*model joints: \['left_hip'\]; to leave",
     ):
         align(raw_log(streams), config, "left_hip")
 
