@@ -443,7 +443,7 @@ CASES = [
          r"contact 'left_foot': frame 'left_toe' is not in the URDF; did you mean '.*'\?; URDF frames: world, "),
     Case("config_folder_of_configs", lambda b, d: estimate(b.log("mcap"), d, robot=ROBOT.parent), 2,
          r"robot config '.*robots/robot\.toml' does not exist; expected a robot\.toml file; "
-         r"configs in '.*robots': .*robots/planar_biped$"),
+         r"configs in '.*robots': .*robots/planar_biped, .*robots/solo12$"),
     Case("config_is_the_urdf", lambda b, d: estimate(b.log("mcap"), d, robot=ROBOT / "planar_biped.urdf"), 2,
          r"'.*planar_biped\.urdf' is a robot description, not a cfest config; pass the robot\.toml "
          r"\(or its folder\) whose 'urdf' key names it$"),
