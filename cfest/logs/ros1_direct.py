@@ -133,7 +133,10 @@ def _gather(
     indexed = dict.fromkeys(counts, 0)
     for chunk_pos, conns_in_chunk in chunks:
         f.seek(chunk_pos)
-        chunk_header, compressed = _read(f, _CHUNK)
+        if times_only:  # only the index after the chunk is needed
+            chunk_header, compressed = _skip(f, _CHUNK), b""
+        else:
+            chunk_header, compressed = _read(f, _CHUNK)
         entries = []
         for _ in range(conns_in_chunk):
             index, blob = _read(f, _INDEX_DATA)
@@ -263,6 +266,19 @@ def _fill(raw: RawMessages, got: _Topic, rank: dict[int, int], times_only: bool)
         ]
     got.data.clear()
     raw.sizes.frombytes(sizes.astype(np.int64).tobytes())
+
+
+def _skip(f: BinaryIO, op: int) -> dict[str, bytes]:
+    """The next record's header fields, its data skipped; it must be an `op` record."""
+    (length,) = struct.unpack("<L", f.read(4))
+    if length > 1 << 20:
+        raise Damage("a record header of more than 1 MiB")
+    header = header_fields(f.read(length))
+    (size,) = struct.unpack("<L", f.read(4))
+    if header.get("op") != bytes([op]):
+        raise Damage(f"expected a record of op {op}")
+    f.seek(size, 1)
+    return header
 
 
 def _read(f: BinaryIO, op: int) -> tuple[dict[str, bytes], bytes]:
