@@ -292,13 +292,19 @@ def check_no_reset(stream: Stream, steps: np.ndarray, max_back_s: float, stamps:
     for k in np.flatnonzero(steps < -tolerance):
         # a reset has a run on both sides; a wild stamp is one sample away from both
         if 0 < k < len(steps) - 1 and not far[k - 1] and not far[k + 1]:
-            other = "header stamps" if stamps == "log times" else "log times"
+            if stamps == "header stamps":
+                remedy = 'Stamp by the log times if they run on: time_source = "log" in robot.toml'
+            elif stream.header_stamp_ns is not None and stream.header_stamp_ns.any():
+                remedy = 'Stamp by the header stamps if they run on: time_source = "header" in robot.toml'
+            else:  # a headerless type: its log times are all there is
+                remedy = (
+                    "Split the log at the reset (mcap filter, rosbag filter) and estimate each part"
+                )
             raise DataError(
                 f"topic '{stream.topic}': its {stamps} jump back {-steps[k] * 1e-9:.3f} s at "
                 f"message {k + 2} of {len(steps) + 1} and go on from there: the clock was reset "
                 f"(a simulation restarted?); sorting would interleave two stretches of the log. "
-                f"Stamp by the {other} if they run on: time_source = "
-                f'"{"header" if other == "header stamps" else "log"}" in robot.toml'
+                f"{remedy}"
             )
 
 

@@ -132,6 +132,20 @@ def test_duplicates_keep_first() -> None:
     assert s.reports[0].duplicates == 1
 
 
+def test_clock_reset_remedy_follows_the_stamps() -> None:
+    """The error suggests the other time source only where the stream has one."""
+    t = T0_NS + np.array([0, 2, 4, 6, -2994, -2992, -2990], dtype=np.int64) * MS
+    ones = {"data": np.ones(len(t))}
+    stamped = make_stream("/s", IMU, {"angular_velocity": np.ones((len(t), 3))}, t)
+    with pytest.raises(
+        DataError, match=r"its log times jump back .*: time_source = \"header\" in robot"
+    ):
+        clean_stream(stamped, "log", max_back_s=0.05)
+    with pytest.raises(DataError, match=r"its log times jump back .*\. Split the log at the reset"):
+        clean_stream(make_stream("/b", BOOL, ones, t), "header", max_back_s=0.05)
+    assert clean_stream(make_stream("/b", BOOL, ones, t), "header").report.out_of_order == 3
+
+
 def test_out_of_order_sorted() -> None:
     """Out-of-order stamps are stably sorted and counted."""
     position = np.arange(5 * 4, dtype=float).reshape(5, 4)
