@@ -188,14 +188,14 @@ def _messages_at(body: np.ndarray, offsets: np.ndarray, conn: int) -> tuple[np.n
     fields = header_fields(blob)
     if fields.get("op") != bytes([_MSGDATA]) or field_uint32(fields, "conn") != conn:
         raise Damage("an index entry does not point at a message of its connection")
+    size_at = offsets + 4 + header_len
+    if size_at.max() + 4 > len(body):
+        raise Damage("a message header runs past its chunk")
     # Every header laid out as the first: its op and conn values where the first has them.
     at = _value_offsets(blob)
     op = body[offsets + 4 + at["op"]]
     if (op != _MSGDATA).any() or (_uint32_at(body, offsets + 4 + at["conn"]) != conn).any():
         raise Damage("an index entry does not point at a message of its connection")
-    size_at = offsets + 4 + header_len
-    if size_at.max() + 4 > len(body):
-        raise Damage("a message header runs past its chunk")
     sizes = _uint32_at(body, size_at)
     start = size_at + 4
     if (start + sizes).max() > len(body):
@@ -210,10 +210,14 @@ def _messages_at(body: np.ndarray, offsets: np.ndarray, conn: int) -> tuple[np.n
     elif (sizes == sizes[0]).all():  # a fixed layout: one 2-D gather
         data = body[start[:, None] + np.arange(int(sizes[0]))].reshape(-1)
     else:
-        ends = np.cumsum(sizes)
-        index = np.arange(int(ends[-1])) + np.repeat(start - (ends - sizes), sizes)
-        data = body[index]
+        data = _runs(body, start, sizes)
     return sizes, data
+
+
+def _runs(source: np.ndarray, starts: np.ndarray, sizes: np.ndarray) -> np.ndarray:
+    """``source[starts[i] : starts[i] + sizes[i]]`` for every i, back to back."""
+    ends = np.cumsum(sizes)
+    return source[np.arange(int(ends[-1])) + np.repeat(starts - (ends - sizes), sizes)]
 
 
 def _value_offsets(blob: bytes) -> dict[str, int]:
@@ -256,14 +260,9 @@ def _fill(raw: RawMessages, got: _Topic, rank: dict[int, int], times_only: bool)
             at += len(piece)
             got.data[i] = None  # let each piece go once copied: the topic is held once
     else:
-        data = np.concatenate(got.data)
-        ends = np.cumsum(sizes)
-        starts = ends - sizes
+        starts = np.cumsum(sizes) - sizes
         sizes = sizes[order]
-        new_ends = np.cumsum(sizes)
-        into[:] = data[
-            np.arange(int(new_ends[-1])) + np.repeat(starts[order] - (new_ends - sizes), sizes)
-        ]
+        into[:] = _runs(np.concatenate(got.data), starts[order], sizes)
     got.data.clear()
     raw.sizes.frombytes(sizes.astype(np.int64).tobytes())
 
