@@ -422,7 +422,8 @@ def _package_urdf(path: Path, url: str) -> Path:
         raise ConfigError(f"{path}: key 'urdf': {err}") from err
     if urdf is None:
         name = url[len("package://") :].split("/")[0]
-        places = ", ".join(str(p) for p in looked[:6]) + (", ..." if len(looked) > 6 else "")
+        roots = [str(p.parent) for p in looked if p.parent.is_dir()]  # where NAME could have been
+        places = ", ".join(roots[:6]) + (", ..." if len(roots) > 6 else "") or "no such folder"
         raise ConfigError(
             f"{path}: key 'urdf' names package '{name}', which is not installed where cfest "
             f"looks (ROS_PACKAGE_PATH, AMENT_PREFIX_PATH, this Python's share folders): {places}"
