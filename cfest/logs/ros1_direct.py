@@ -12,6 +12,7 @@ chunk's index entries are read as one numpy array, and the messages' lengths
 and bytes are gathered at those offsets.
 
 `scan_ros1_direct` gives the same `Scan` as `cfest.logs.scan.scan_rosbags`
+(the topics and buffers planned by the same `cfest.logs.scan.plan_scan`)
 over rosbags' reader (the messages in the same order: by time, ties by
 connection then by place in the file), or None when the bag is not laid out
 as this expects (another version, no index, a record that does not parse);
@@ -28,7 +29,7 @@ from typing import BinaryIO
 
 import numpy as np
 
-from cfest.logs.records import RawMessages, TopicInfo
+from cfest.logs.records import RawMessages
 from cfest.logs.ros1_salvage import (
     MAGIC,
     Damage,
@@ -38,7 +39,7 @@ from cfest.logs.ros1_salvage import (
     header_fields,
     read_record,
 )
-from cfest.logs.scan import Scan, attach_types, select_topics
+from cfest.logs.scan import Scan, attach_types, plan_scan
 
 _BAG_HEADER, _INDEX_DATA, _CHUNK, _CHUNK_INFO, _CONNECTION, _MSGDATA = 3, 4, 5, 6, 7, 2
 MIN_PER_CHUNK = 64  # messages per connection and chunk, on average, for this to pay
@@ -97,22 +98,13 @@ def _scan(
             counts[conn] = counts.get(conn, 0) + messages
     if sum(counts.values()) < MIN_PER_CHUNK * pairs:
         return None  # small chunks: numpy's cost per call outweighs rosbags' per message
-    topics: dict[str, TopicInfo] = {}
-    for conn in conns:
-        old = topics.get(conn.topic)
-        count = counts[conn.id] + (old.count if old else 0)
-        topics[conn.topic] = TopicInfo(conn.topic, conn.msgtype, count)
-    wanted = set(topics) if times_only else select_topics(topics, requested, str(path))
-    topic_of = {c.id: c.topic for c in conns if c.topic in wanted}
+    conns = [c._replace(msgcount=counts[c.id]) for c in conns]
+    scan, definitions = plan_scan(
+        conns, "ros1", requested, encoding="ros1", source=str(path), times_only=times_only
+    )
+    topic_of = {c.id: c.topic for c in conns if c.topic in scan.raws}
     gathered = _gather(f, chunks, topic_of, counts, times_only)
-    scan = Scan("ros1", topics)
-    definitions = []
     rank = {c.id: i for i, c in enumerate(conns)}
-    for conn in conns:
-        if conn.topic in wanted and conn.topic not in scan.raws:
-            raw = RawMessages(conn.topic, topics[conn.topic].msgtype, "ros1", None, str(path))
-            scan.raws[conn.topic] = raw
-            definitions.append((raw.msgtype, "msg", conn.msgdef.data or ""))
     for topic, raw in scan.raws.items():
         _fill(raw, gathered.get(topic, _Topic()), rank, times_only)
     if not times_only:

@@ -103,6 +103,47 @@ def scan_rosbags(
         times_only: Keep only the log times of every topic.
     """
     conns = list(reader.connections)
+    scan, definitions = plan_scan(
+        conns, fmt, requested, encoding=encoding, source=source, times_only=times_only
+    )
+    wanted = set(scan.raws)
+    sinks = {
+        c.id: (times_only_sink if times_only else RawMessages.sink)(scan.raws[c.topic])
+        for c in conns
+        if c.topic in wanted
+    }
+    for conn, stamp, data in reader.messages(connections=[c for c in conns if c.topic in wanted]):
+        extend, size, time = sinks[conn.id]
+        extend(data)
+        size(len(data))
+        time(stamp)
+    if not times_only:
+        attach_types(scan.raws.values(), definitions, encoding == "ros1", source)
+    return scan
+
+
+def plan_scan(
+    conns: Sequence[Any],
+    fmt: str,
+    requested: Sequence[str] | None,
+    *,
+    encoding: str,
+    source: str,
+    times_only: bool = False,
+) -> tuple[Scan, list[tuple[str, str, str]]]:
+    """The scan a file's connections call for, before any message is read.
+
+    Args:
+        conns: rosbags ``Connection`` records, with their message counts.
+
+    Returns:
+        The scan (every topic, and an empty buffer for each topic to read) and
+        the type definitions of those topics, for `attach_types`.
+
+    Raises:
+        TopicNotFound: A requested topic is absent.
+        DataError: A requested topic has a type cfest does not decode.
+    """
     topics: dict[str, TopicInfo] = {}
     for conn in conns:
         old = topics.get(conn.topic)
@@ -117,19 +158,7 @@ def scan_rosbags(
             scan.raws[conn.topic] = RawMessages(conn.topic, msgtype, encoding, None, source)
             fmt_name = "idl" if conn.msgdef.format.name == "IDL" else "msg"
             definitions.append((msgtype, fmt_name, conn.msgdef.data or ""))
-    sinks = {
-        c.id: (times_only_sink if times_only else RawMessages.sink)(scan.raws[c.topic])
-        for c in conns
-        if c.topic in wanted
-    }
-    for conn, stamp, data in reader.messages(connections=[c for c in conns if c.topic in wanted]):
-        extend, size, time = sinks[conn.id]
-        extend(data)
-        size(len(data))
-        time(stamp)
-    if not times_only:
-        attach_types(scan.raws.values(), definitions, encoding == "ros1", source)
-    return scan
+    return scan, definitions
 
 
 def attach_types(
