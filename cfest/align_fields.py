@@ -41,12 +41,7 @@ def joint_order(
             f"log joints: {list(log_names)}"
         )
     missing = [j for j in joint_names if j not in mapped]
-    ignored = set(config.ignore_joints)
-    extra = [
-        m
-        for n, m in zip(log_names, mapped, strict=True)
-        if m not in joint_names and n not in ignored
-    ]
+    extra = config.extra_joints(log_names, joint_names)
     if missing or extra:
         hint = (
             "; to leave out log joints the URDF lacks, list them in ignore_joints" if extra else ""

@@ -13,6 +13,7 @@ import dataclasses
 import difflib
 import math
 import sys
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
@@ -210,6 +211,15 @@ class RobotConfig:
     def urdf_joint_name(self, log_name: str) -> str:
         """The URDF joint a log's joint name maps to."""
         return self.joint_map.get(log_name, log_name)
+
+    def extra_joints(self, log_names: Sequence[str], model_joints: Sequence[str]) -> list[str]:
+        """The log's joints (URDF names) the model lacks, but for those in `ignore_joints`."""
+        ignored = set(self.ignore_joints)
+        return [
+            self.urdf_joint_name(n)
+            for n in log_names
+            if self.urdf_joint_name(n) not in model_joints and n not in ignored
+        ]
 
 
 class _Table:

@@ -177,14 +177,11 @@ def _check_joints(
         return replace(report, note=f"cannot read URDF '{config.urdf}': joints not checked")
     names = read_log(path, [topic]).streams[topic].names
     log = [config.urdf_joint_name(n) for n in names]
-    ignored = set(config.ignore_joints)  # left out of the estimate: not extra
     return replace(
         report,
         joints_found=tuple(j for j in model if j in log),
         joints_missing=tuple(j for j in model if j not in log),
-        joints_extra=tuple(
-            m for n, m in zip(names, log, strict=True) if m not in model and n not in ignored
-        ),
+        joints_extra=tuple(config.extra_joints(names, model)),
     )
 
 
