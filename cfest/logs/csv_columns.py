@@ -69,7 +69,8 @@ def parse_ns_array(texts: pa.Array | pa.ChunkedArray, source: str) -> np.ndarray
         return np.zeros(0, dtype=np.int64)
     if not pc.all(pc.match_substring_regex(texts, _DECIMAL_ARROW)).as_py():
         return parse_ns(texts.to_pylist(), source)
-    parts = pc.extract_regex(pc.utf8_trim_whitespace(texts), _PARTS_ARROW)
+    trimmed = pc.utf8_trim_whitespace(texts)
+    parts = pc.extract_regex(trimmed, _PARTS_ARROW)
     whole = pc.struct_field(parts, "whole")
     frac = pc.struct_field(parts, "frac")
     if pc.max(pc.utf8_length(whole)).as_py() > 10:
@@ -80,7 +81,7 @@ def parse_ns_array(texts: pa.Array | pa.ChunkedArray, source: str) -> np.ndarray
     nine = _int64(pc.utf8_rpad(pc.utf8_slice_codeunits(frac, 0, 9), 9, "0"))
     up = _flags(pc.greater_equal(pc.utf8_slice_codeunits(frac, 9, 10), "5"))
     ns = seconds * 1_000_000_000 + nine + up
-    negative = _flags(pc.starts_with(pc.utf8_trim_whitespace(texts), "-"))
+    negative = _flags(pc.starts_with(trimmed, "-"))
     return np.where(negative, -ns, ns)
 
 
