@@ -72,6 +72,7 @@ from cfest.align_clean import (
     without_zero_orientation,
 )
 from cfest.align_fields import at_timeline, commands, contacts, efforts, imu, joint_order, truth
+from cfest.align_merge import merge_joint_sets
 from cfest.align_resample import Resampler, gap_mask
 from cfest.config import RobotConfig
 from cfest.errors import TOPIC_CUTOFF, DataError, TopicNotFound, closest
@@ -124,6 +125,8 @@ def align(log: RawLog, config: RobotConfig, joint_names: Sequence[str]) -> Signa
     roles = {r.topic: r for r in topic_roles(config)}
     mapped = tuple(roles)
     streams = {t: _stream(log, t, r.types, r.role, mapped) for t, r in roles.items()}
+    merged = {t: merge_joint_sets(s, joints, config) for t, s in streams.items()}
+    streams = {t: stream for t, (stream, _) in merged.items()}
     imu_topic, zeros = config.topics.imu, 0
     if imu_topic is not None:
         streams[imu_topic], zeros = without_zero_orientation(streams[imu_topic])
@@ -139,6 +142,9 @@ def align(log: RawLog, config: RobotConfig, joint_names: Sequence[str]) -> Signa
             _amend_report(cleaned, imu_topic, zero_orientation=zeros)
         for topic, shift in shifts.items():
             _amend_report(cleaned, topic, clock_shift_s=shift * 1e-9)
+        for topic, (_, sets) in merged.items():
+            if sets is not None:
+                _amend_report(cleaned, topic, joint_sets=sets)
         timeline = cleaned[js.topic]
         order = joint_order(js.topic, js.names, joints, config)
         others = [c for tp, c in cleaned.items() if tp != js.topic]
@@ -299,6 +305,9 @@ def alignment_notes(signals: SignalSet) -> list[str]:
             )
         elif zeros:
             parts.append(f"{zeros} messages with orientation (0, 0, 0, 0) dropped")
+        sets = getattr(report, "joint_sets", None)
+        if sets is not None:
+            parts.append(sets.note())
         shift = getattr(report, "clock_shift_s", 0.0)
         if shift:
             parts.append(

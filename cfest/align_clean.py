@@ -17,6 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
+from cfest.align_merge import MergedSets
 from cfest.errors import DataError
 from cfest.signals import Stream, StreamReport
 
@@ -36,12 +37,15 @@ class TimelineReport(StreamReport):
             all of them (`count`) when the IMU has no orientation.
         clock_shift_s: How far the stream's log times were moved onto the header
             clock (rule 1, `onto_header_clock`) [s]; 0 when they were not.
+        joint_sets: The joint sets of several publishers made one stream
+            (`cfest.align_merge`); None when the topic has one.
     """
 
     non_finite: int = 0
     isolated: int = 0
     zero_orientation: int = 0
     clock_shift_s: float = 0.0
+    joint_sets: MergedSets | None = None
 
 
 @dataclass(frozen=True, slots=True)

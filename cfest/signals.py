@@ -72,6 +72,10 @@ class Stream:
         fields: Field name to (N, ...) float64 array; see the module docstring.
         names: Joint names (JointState, JointTrajectory), else ().
         frame_id: The header's frame_id of the first message, else "".
+        parts: The topic's messages that name other joints (another publisher
+            on the topic: an arm's driver beside the legs', one driver per
+            leg), one stream per joint set; this stream holds the set with the
+            most messages. `cfest.align_merge.merge_joint_sets` makes them one.
     """
 
     topic: str
@@ -81,6 +85,7 @@ class Stream:
     fields: dict[str, np.ndarray]
     names: tuple[str, ...] = ()
     frame_id: str = ""
+    parts: tuple[Stream, ...] = ()
 
     def __post_init__(self) -> None:
         n = len(self.log_time_ns)
@@ -96,6 +101,10 @@ class Stream:
 
     def __len__(self) -> int:
         return len(self.log_time_ns)
+
+    def every_name(self) -> tuple[str, ...]:
+        """The joints the topic's messages name: this stream's, then those its parts add."""
+        return tuple(dict.fromkeys(name for s in (self, *self.parts) for name in s.names))
 
     def stamps(self, source: str) -> np.ndarray:
         """The stamps by the config's time source (``header`` or ``log``) [ns]."""

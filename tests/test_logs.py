@@ -39,7 +39,7 @@ from cfest.logs.encode import encode_stream, message_order
 from cfest.logs.fixed_plan import FLOAT, SIGNED, UNSIGNED
 from cfest.logs.mcap_direct import read_mcap_direct
 from cfest.logs.mcap_log import scan_mcap
-from cfest.logs.messages import SPECS, _decode_fixed, decode_stream
+from cfest.logs.messages import SPECS, _decode_by_layout, _decode_fixed, decode_stream
 from cfest.logs.records import RawMessages
 from cfest.logs.typestores import builtin_typestore
 from cfest.signals import IMU, JOINT_STATE, WRENCH_STAMPED, SignalSet, Stream
@@ -232,18 +232,60 @@ def test_fallback_fills_missing_values_with_nan() -> None:
     assert got.header_stamp_ns.tolist() == [1_000_000_005, 1_000_000_005]
 
 
-def test_changing_joint_names_is_an_error() -> None:
-    """A topic whose joint names change between messages is refused, naming both sets."""
+def test_changing_joint_names_are_publishers_joint_sets() -> None:
+    """Messages naming other joints are another joint set, kept as a part of the stream
+    (`cfest.align_merge` makes them one); the set with the most messages leads."""
     rows = [
+        _joint_state_bytes(["a", "c"], [5.0, 6.0], []),
         _joint_state_bytes(["a", "b"], [1.0, 2.0], []),
-        _joint_state_bytes(["a", "c"], [1.0, 2.0], []),
+        _joint_state_bytes(["b", "a"], [4.0, 3.0], []),
     ]
-    raw = _raw(make_stream("/js", JOINT_STATE, {}, np.array([1, 2])), "cdr", rows)
-    with pytest.raises(
-        DataError,
-        match=r"'/js' changes its joint names at message 1: first \['a', 'b'\], then \['a', 'c'\]",
-    ):
-        decode_stream(raw)
+    raw = _raw(make_stream("/js", JOINT_STATE, {}, np.array([1, 2, 3])), "cdr", rows)
+    got = decode_stream(raw)
+    assert got.names == ("a", "b") and got.log_time_ns.tolist() == [2, 3]
+    assert np.array_equal(got.fields["position"], [[1.0, 2.0], [3.0, 4.0]])
+    (part,) = got.parts
+    assert part.names == ("a", "c") and part.log_time_ns.tolist() == [1]
+    assert np.array_equal(part.fields["position"], [[5.0, 6.0]])
+    assert got.every_name() == ("a", "b", "c")
+
+
+@pytest.mark.parametrize("encoding", ["cdr", "ros1"])
+def test_joint_sets_decode_by_layout_as_message_by_message(encoding: str) -> None:
+    """Messages of several layouts (two publishers; one with and without velocities, in two
+    joint orders) decode layout by layout to the same streams as rosbags message by message."""
+    store = builtin_typestore(encoding == "ros1")
+    serialize = store.serialize_ros1 if encoding == "ros1" else store.serialize_cdr
+    Header = store.types["std_msgs/msg/Header"]
+    Time = store.types["builtin_interfaces/msg/Time"]
+    rng = np.random.default_rng(3)
+    rows, stamps = [], []
+    for i in range(60):
+        names = [["hip", "knee"], ["arm_joint_1"], ["knee", "hip"]][i % 3]
+        velocity = rng.normal(size=len(names)) if i % 4 else []
+        header = {"stamp": Time(sec=i, nanosec=7)} | ({"seq": i} if encoding == "ros1" else {})
+        msg = store.types[JOINT_STATE](
+            header=Header(frame_id="", **header),
+            name=names,
+            position=rng.normal(size=len(names)),
+            velocity=np.array(velocity, dtype=float),
+            effort=np.zeros(0),
+        )
+        rows.append(np.frombuffer(bytes(serialize(msg, JOINT_STATE)), dtype=np.uint8))
+        stamps.append(i)
+    raw = _raw(make_stream("/js", JOINT_STATE, {}, np.array(stamps)), encoding, rows)
+    assert _decode_fixed(raw, SPECS[JOINT_STATE]) is None  # the layouts differ
+    assert _decode_by_layout(raw, SPECS[JOINT_STATE]) is not None  # each size is one layout
+    fast, slow = decode_stream(raw), decode_stream(raw, vectorized=False)
+    assert fast.names == ("hip", "knee") and len(fast) == 40 and len(fast.parts) == 1
+    for got, want in [(fast, slow), (fast.parts[0], slow.parts[0])]:
+        assert got.names == want.names
+        assert np.array_equal(got.log_time_ns, want.log_time_ns)
+        assert np.array_equal(got.header_stamp_ns, want.header_stamp_ns)
+        assert got.fields.keys() == want.fields.keys()
+        for name in got.fields:
+            assert np.array_equal(got.fields[name], want.fields[name], equal_nan=True), name
+    assert np.isnan(fast.fields["velocity"][0]).all()  # message 0 has no velocities
 
 
 def test_mcap_ros1_channels_and_embedded_schemas(tmp_path: Path) -> None:

@@ -126,10 +126,17 @@ def write_in_order(
 
     Args:
         writer: An open ``rosbags.rosbag1.Writer`` or ``rosbags.rosbag2.Writer``.
-        streams: The streams.
+        streams: The streams; streams of one topic (the joint sets of several
+            publishers, `Stream.parts`) share its connection.
         encoded: Their serialized messages (`encode_stream`), in the writer's encoding.
         store: The typestore the types come from.
     """
-    conns = [writer.add_connection(s.topic, s.msgtype, typestore=store) for s in streams]
+    by_topic: dict[tuple[str, str], Any] = {}
+    for s in streams:
+        if (s.topic, s.msgtype) not in by_topic:
+            by_topic[s.topic, s.msgtype] = writer.add_connection(
+                s.topic, s.msgtype, typestore=store
+            )
+    conns = [by_topic[s.topic, s.msgtype] for s in streams]
     for k, i in message_order(streams):
         writer.write(conns[k], int(streams[k].log_time_ns[i]), encoded[k][i].tobytes())

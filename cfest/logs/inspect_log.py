@@ -175,7 +175,7 @@ def _check_joints(
     model = urdf_actuated_joints(config)
     if model is None:
         return replace(report, note=f"cannot read URDF '{config.urdf}': joints not checked")
-    names = read_log(path, [topic]).streams[topic].names
+    names = read_log(path, [topic]).streams[topic].every_name()
     log = [config.urdf_joint_name(n) for n in names]
     return replace(
         report,

@@ -19,7 +19,9 @@ times and writes every row's numbers at their offsets.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from array import array
+from collections.abc import Hashable
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -149,6 +151,8 @@ def decode_stream(raw: RawMessages, *, vectorized: bool = True) -> Stream:
     try:
         if vectorized:
             stream = _decode_fixed(raw, spec)
+            if stream is None:
+                stream = _decode_by_layout(raw, spec)
             if stream is not None:
                 return stream
         return _decode_each(raw, spec)
@@ -247,10 +251,9 @@ def _decode_each(raw: RawMessages, spec: TypeSpec) -> Stream:
         )
     deserialize = store.deserialize_ros1 if raw.encoding == "ros1" else store.deserialize_cdr
     n, offsets, data = len(raw), raw.offsets(), memoryview(raw.data)
-    columns: dict[str, np.ndarray] = {}
+    sets = _JointSets(raw)
     header = np.zeros(n, dtype=np.int64) if spec.header else None
-    names: tuple[str, ...] | None = None
-    frame = ""
+    frames: list[str] = []  # the frame_id of each joint set's first message
     for i in range(n):
         try:
             msg: Any = deserialize(data[offsets[i] : offsets[i + 1]], raw.msgtype)
@@ -258,30 +261,174 @@ def _decode_each(raw: RawMessages, spec: TypeSpec) -> Stream:
             raise LogFormatError(
                 f"{raw.source}: message {i} on '{raw.topic}' is not a valid {raw.msgtype}: {err}"
             ) from err
+        g, order = sets.of(i, tuple(_get(msg, spec.names)) if spec.names else ())
         if header is not None:
             header[i] = int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)
-            frame = frame if i else str(msg.header.frame_id)
-        if spec.names:
-            names = _check_names(raw, i, names, tuple(_get(msg, spec.names)))
+            if g == len(frames):
+                frames.append(str(msg.header.frame_id))
         for fspec in spec.fields:
-            _store(raw, columns, fspec, i, _message_values(msg, fspec))
-    fields = {k: (v[:, 0] if _scalar(spec, k) else v) for k, v in columns.items()}
-    return Stream(raw.topic, raw.msgtype, raw.log_time_ns(), header, fields, names or (), frame)
+            values = _message_values(msg, fspec)
+            if order is not None and len(values) == len(order):
+                values = values[order]
+            _store(raw, sets.columns[g], fspec, i, values)
+    return _with_parts([
+        Stream(
+            raw.topic,
+            raw.msgtype,
+            raw.log_time_ns()[rows],
+            None if header is None else header[rows],
+            {k: (v[rows, 0] if _scalar(spec, k) else v[rows]) for k, v in columns.items()},
+            names,
+            frames[g] if frames else "",
+        )
+        for g, (names, rows, columns) in enumerate(sets.groups())
+    ])  # fmt: skip
+
+
+def _with_parts(streams: list[Stream]) -> Stream:
+    """One stream per joint set (in the order of their first messages) as one: the set
+    with the most messages, the others as its `Stream.parts`."""
+    main = max(range(len(streams)), key=lambda g: len(streams[g]))
+    return replace(streams[main], parts=tuple(s for g, s in enumerate(streams) if g != main))
+
+
+MAX_LAYOUTS = 16  # message layouts `_decode_by_layout` takes on; more go message by message
+
+
+def _decode_by_layout(raw: RawMessages, spec: TypeSpec) -> Stream | None:
+    """The messages of each layout decoded as one fixed layout, then joined by joint set.
+
+    A topic with several publishers (one joint set each, perhaps in different
+    orders), or whose messages change a string (frame_id) or leave out a
+    field, has a few layouts. None when it has more than `MAX_LAYOUTS`, or
+    when one is not fixed (`_decode_each` then decodes message by message).
+    """
+    if raw.typestore is None:
+        return None
+    sizes = np.frombuffer(raw.sizes, dtype=np.int64)
+    starts, buf = raw.offsets()[:-1], np.frombuffer(raw.data, dtype=np.uint8)
+    log = np.frombuffer(raw.log_time, dtype=np.int64)
+    pieces: dict[Hashable, list[tuple[np.ndarray, Stream]]] = {}
+    count = 0
+    for size in np.unique(sizes).tolist():
+        left = np.flatnonzero(sizes == size)
+        messages = buf[starts[left][:, None] + np.arange(size)]  # (n, size)
+        while len(left):
+            count += 1
+            if count > MAX_LAYOUTS or size == 0:
+                return None
+            same = _same_layout(raw, messages)
+            if same is None:
+                return None
+            rows, data = left[same], messages[same]
+            one = RawMessages(
+                raw.topic, raw.msgtype, raw.encoding, raw.typestore, raw.source,
+                bytearray(data.tobytes()), array("q", sizes[rows].tobytes()),
+                array("q", log[rows].tobytes()),
+            )  # fmt: skip
+            stream = _decode_fixed(one, spec)
+            if stream is None:
+                return None
+            unique = len(set(stream.names)) == len(stream.names)
+            key = frozenset(stream.names) if unique else stream.names
+            pieces.setdefault(key, []).append((rows, stream))
+            left, messages = left[~same], messages[~same]
+    sets = sorted(pieces.values(), key=lambda ps: min(int(rows[0]) for rows, _ in ps))
+    return _with_parts([_join_pieces(raw, ps) for ps in sets])
+
+
+def _same_layout(raw: RawMessages, messages: np.ndarray) -> np.ndarray | None:
+    """(n,) whether each of `messages` (n, size) has the first one's layout bytes;
+    None if that has no fixed layout."""
+    try:
+        layout = message_layout(
+            messages[0].tobytes(), raw.msgtype, raw.typestore.fielddefs, raw.encoding
+        )
+    except LayoutError:
+        return None
+    same = np.ones(len(messages), dtype=bool)
+    for start, stop in layout.fixed:
+        same &= (messages[:, start:stop] == messages[0, start:stop]).all(axis=1)
+    return same
+
+
+def _join_pieces(raw: RawMessages, pieces: list[tuple[np.ndarray, Stream]]) -> Stream:
+    """The messages of one joint set, decoded in pieces (the rows of each), as one stream."""
+    if len(pieces) == 1:
+        return pieces[0][1]
+    pieces = sorted(pieces, key=lambda p: int(p[0][0]))
+    first = pieces[0][1]
+    rows = np.concatenate([r for r, _ in pieces])
+    order = np.argsort(rows, kind="stable")
+    at = np.empty(len(rows), dtype=np.int64)
+    at[order] = np.arange(len(rows))  # where each piece's message goes
+    fields: dict[str, np.ndarray] = {}
+    header = None if first.header_stamp_ns is None else np.empty(len(rows), dtype=np.int64)
+    start = 0
+    for r, stream in pieces:
+        where = at[start : start + len(r)]
+        start += len(r)
+        perm = [stream.names.index(n) for n in first.names] if stream.names != first.names else None
+        if header is not None:
+            header[where] = stream.header_stamp_ns
+        for name, values in stream.fields.items():
+            if name not in fields:
+                fields[name] = np.full((len(rows), *values.shape[1:]), np.nan)
+            width, want = values.shape[1:], fields[name].shape[1:]
+            if width != want:
+                raise DataError(
+                    f"{raw.source}: topic '{raw.topic}' field '{name}' has {sum(width) or 1} "
+                    f"values in some messages, {sum(want) or 1} in others"
+                )
+            if perm is not None and width == (len(perm),):
+                values = values[:, perm]
+            fields[name][where] = values
+    log_time = np.frombuffer(raw.log_time, dtype=np.int64)[np.sort(rows)]
+    return Stream(raw.topic, raw.msgtype, log_time, header, fields, first.names, first.frame_id)
+
+
+class _JointSets:
+    """The joint sets of a topic's messages, for `_decode_each`.
+
+    Messages naming the same joints, in any order, are one set, in the order of
+    its first message. A topic that several nodes publish to (legs and arm,
+    one driver per leg) has one set per publisher.
+    """
+
+    def __init__(self, raw: RawMessages) -> None:
+        self.raw = raw
+        self.names: list[tuple[str, ...]] = []
+        self.keys: dict[Hashable, int] = {}
+        self.member = np.zeros(len(raw), dtype=np.int64)
+        self.columns: list[dict[str, np.ndarray]] = []
+
+    def of(self, i: int, names: tuple[str, ...]) -> tuple[int, np.ndarray | None]:
+        """Message `i`'s set, and the permutation of its values into the set's order
+        (None: already in it)."""
+        unique = len(set(names)) == len(names)  # else `joint_order` tells of the repeat
+        key: Hashable = frozenset(names) if unique else names
+        g = self.keys.get(key)
+        if g is None:
+            g = self.keys[key] = len(self.names)
+            self.names.append(names)
+            self.columns.append({})
+        self.member[i] = g
+        first = self.names[g]
+        if names == first:
+            return g, None
+        where = {name: k for k, name in enumerate(names)}
+        return g, np.array([where[name] for name in first], dtype=np.int64)
+
+    def groups(self) -> list[tuple[tuple[str, ...], np.ndarray, dict[str, np.ndarray]]]:
+        """Per set: its names, the indices of its messages, its columns (one row per message)."""
+        return [
+            (names, np.flatnonzero(self.member == g), self.columns[g])
+            for g, names in enumerate(self.names)
+        ]
 
 
 def _scalar(spec: TypeSpec, name: str) -> bool:
     return any(f.scalar for f in spec.fields if f.name == name)
-
-
-def _check_names(
-    raw: RawMessages, i: int, names: tuple[str, ...] | None, found: tuple[str, ...]
-) -> tuple[str, ...]:
-    if names is not None and found != names:
-        raise DataError(
-            f"{raw.source}: topic '{raw.topic}' changes its joint names at message {i}: "
-            f"first {list(names)}, then {list(found)}; one joint set per topic is expected"
-        )
-    return found
 
 
 def _store(
