@@ -43,9 +43,15 @@ def joint_order(
     missing = [j for j in joint_names if j not in mapped]
     extra = config.extra_joints(log_names, joint_names)
     if missing or extra:
-        hint = (
-            "; to leave out log joints the URDF lacks, list them in ignore_joints" if extra else ""
-        )
+        renames = _renames(missing, [n for n in log_names if config.urdf_joint_name(n) in extra])
+        if renames:
+            shown = ", ".join(f'"{a}" = "{b}"' for a, b in renames[:3])
+            more = f" (and {len(renames) - 3} more)" if len(renames) > 3 else ""
+            hint = f"; the names look renamed: add to [joint_map] in robot.toml {shown}{more}"
+        elif extra:
+            hint = "; to leave out log joints the URDF lacks, list them in ignore_joints"
+        else:
+            hint = ""
         raise ModelMismatch(
             f"topic '{topic}' and the model disagree on joints: model joints missing from the "
             f"log: {missing or 'none'}; log joints not in the model: {extra or 'none'}; "
@@ -53,6 +59,27 @@ def joint_order(
             f"{hint}"
         )
     return np.array([mapped.index(j) for j in joint_names], dtype=np.int64)
+
+
+def _renames(missing: Sequence[str], extra: Sequence[str]) -> list[tuple[str, str]]:
+    """(log name, model joint) pairs where a log joint the model lacks is plainly a missing
+    model joint renamed: a namespace, prefix or suffix added or cut (``a1/FL_hip_joint``,
+    ``FL_hip``), or another case. Each name is paired at most once, and only one way."""
+
+    def key(name: str) -> str:
+        return "".join(ch for ch in name.lower() if ch.isalnum())
+
+    def alike(a: str, b: str) -> bool:  # one is the other with a prefix or a suffix
+        short, long = sorted((a, b), key=len)
+        return len(short) >= 2 and (long.startswith(short) or long.endswith(short))
+
+    pairs = []
+    for joint in missing:
+        found = [n for n in extra if alike(key(n), key(joint))]
+        if len(found) == 1:
+            pairs.append((found[0], joint))
+    logs = [a for a, _ in pairs]
+    return [(a, b) for a, b in pairs if logs.count(a) == 1]
 
 
 def at_timeline(clean: CleanStream, keep: np.ndarray, name: str, order: np.ndarray) -> np.ndarray:

@@ -338,7 +338,11 @@ CASES = [
     Case("joint_missing_in_log", _from(lambda s: drop_joint(s, JS, "right_knee")), 1,
          r"topic '/joint_states' and the model disagree on joints: model joints missing from the log: \['right_knee'\]"),
     Case("joint_missing_in_urdf", _from(lambda s: rename_joint(s, JS, "right_knee", "right_ankle")), 1,
-         r"topic '/joint_states' and the model disagree on joints: .*log joints not in the model: \['right_ankle'\]"),
+         r"topic '/joint_states' and the model disagree on joints: .*log joints not in the model: \['right_ankle'\]"
+         r".*; to leave out log joints the URDF lacks, list them in ignore_joints$"),
+    Case("joint_names_namespaced", _from(lambda s: rename_joint(rename_joint(s, JS, "left_hip", "biped/left_hip"), JS, "right_knee", "biped/RIGHT_KNEE")), 1,
+         r"; the names look renamed: add to \[joint_map\] in robot\.toml \"biped/left_hip\" = \"left_hip\", "
+         r"\"biped/RIGHT_KNEE\" = \"right_knee\"$"),
     # Values.
     Case("nan_joint_positions", _from(lambda s: poke(s, JS, "position", _rows(0.8, 1.0), np.nan)), 0,
          r"'/joint_states': 200 rows with NaN/Inf dropped", meta=(r"NaN/Inf",), segments=2),
