@@ -150,3 +150,36 @@ def test_what_it_leaves_to_rosbags(bag: Path, tmp_path: Path) -> None:
     assert scan_ros1_direct(bad, None) is None
     with pytest.raises(LogFormatError, match=r"moved\.bag: not a readable ROS 1 bag \(ReaderError"):
         read_log(bad)  # rosbags finds no message there either
+
+
+def test_an_entry_past_its_chunk_is_not_read_from_the_next(bag: Path, tmp_path: Path) -> None:
+    """An index entry that points past its chunk is damage (None), also where the next
+    chunk has a message of the same connection at that offset past this one's start."""
+    split = rewrite(bag, tmp_path / "chunks.bag", chunk=400_000)
+    assert scan_ros1_direct(split, None) is not None
+    data = bytearray(split.read_bytes())
+    with Reader(split) as reader:
+        first, second = sorted(reader.chunks)[:2]
+    records = []  # (chunk size, {conn: file offset of its first entry's offset field})
+    for start in (first, second):
+        stream = BytesIO(bytes(data))
+        stream.seek(start)
+        header, _, _ = read_record(stream)
+        entries = {}
+        while stream.tell() < len(data):
+            at = stream.tell()
+            record = read_record(stream)
+            if record is None or record[0]["op"] != bytes([4]):
+                break
+            (header_len,) = struct.unpack_from("<L", data, at)
+            conn = struct.unpack("<L", record[0]["conn"])[0]
+            entries[conn] = at + 4 + header_len + 4 + 8  # past the data length: sec, nsec
+        records.append((struct.unpack("<L", header["size"])[0], entries))
+    (size, mine), (_, theirs) = records
+    conn = next(c for c in mine if c in theirs)
+    (target,) = struct.unpack_from("<L", data, theirs[conn])
+    # This chunk's second message (the first is checked apart) to the next one's first.
+    struct.pack_into("<L", data, mine[conn] + 12, size + target)
+    bad = tmp_path / "past.bag"
+    bad.write_bytes(data)
+    assert scan_ros1_direct(bad, None) is None

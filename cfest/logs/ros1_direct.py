@@ -9,7 +9,7 @@ connection in it, listing every message's time and offset in the
 decompressed chunk, 12 bytes an entry. An offset points at a message data
 record: ``header length, header (op, conn, time), data length, data``. So a
 chunk's index entries are read as one numpy array, and the messages' lengths
-and bytes are gathered at those offsets.
+and bytes are gathered at those offsets (`cfest.logs.ros1_kernel`).
 
 `scan_ros1_direct` gives the same `Scan` as `cfest.logs.scan.scan_rosbags`
 (the topics and buffers planned by the same `cfest.logs.scan.plan_scan`)
@@ -29,6 +29,7 @@ from typing import BinaryIO
 
 import numpy as np
 
+from cfest.logs import ros1_kernel
 from cfest.logs.records import RawMessages
 from cfest.logs.ros1_salvage import (
     MAGIC,
@@ -48,12 +49,36 @@ _ENTRY = np.dtype([("sec", "<u4"), ("nsec", "<u4"), ("offset", "<u4")])
 
 @dataclass(slots=True)
 class _Topic:
-    """One topic's messages as gathered, chunk by chunk, before they are put in order."""
+    """One topic's messages as gathered, chunk by chunk, before they are put in order.
 
+    Their bytes go back to back into `data`, sized at the first chunk for the
+    topic's message count at that chunk's mean size (exact for messages of a
+    fixed size) and grown when more come.
+    """
+
+    expected: int  # the topic's messages, by the index
     time: list[np.ndarray] = field(default_factory=list)
     conn: list[np.ndarray] = field(default_factory=list)  # each message's connection id
     sizes: list[np.ndarray] = field(default_factory=list)
-    data: list[np.ndarray | None] = field(default_factory=list)
+    data: bytearray = field(default_factory=bytearray)
+    used: int = 0  # bytes of `data` filled
+
+    def room(self, sizes: np.ndarray, most: int) -> np.ndarray:
+        """A view of the next `sizes.sum()` bytes of `data`, to fill now (the view must go
+        before the next call, which may grow `data`); `sizes` are kept. The guess of
+        the bytes to come is held to `most` (what the chunks left could hold)."""
+        need = int(sizes.sum())
+        if self.used + need > len(self.data):
+            done = sum(len(s) for s in self.sizes)
+            guess = min(-(-need * (self.expected - done) // max(len(sizes), 1)), most)
+            size = max(self.used + guess, 2 * len(self.data), self.used + need)
+            if self.data:
+                self.data.extend(bytes(size - len(self.data)))
+            else:  # one pass over new memory, not a zeroed copy
+                self.data = bytearray(size)
+        self.sizes.append(sizes)
+        self.used += need
+        return np.frombuffer(self.data, dtype=np.uint8, count=need, offset=self.used - need)
 
 
 def scan_ros1_direct(
@@ -106,7 +131,7 @@ def _scan(
     gathered = _gather(f, chunks, topic_of, counts, times_only)
     rank = {c.id: i for i, c in enumerate(conns)}
     for topic, raw in scan.raws.items():
-        _fill(raw, gathered.get(topic, _Topic()), rank, times_only)
+        _fill(raw, gathered.get(topic, _Topic(0)), rank, times_only)
     if not times_only:
         attach_types(scan.raws.values(), definitions, True, str(path))
     return scan
@@ -122,8 +147,12 @@ def _gather(
     """The index entries and messages of the connections in `topic_of`, in file order;
     the index must hold `counts` messages of each connection."""
     gathered: dict[str, _Topic] = {}
+    expected = dict.fromkeys(topic_of.values(), 0)
+    for conn, topic in topic_of.items():
+        expected[topic] += counts[conn]
     indexed = dict.fromkeys(counts, 0)
-    for chunk_pos, conns_in_chunk in chunks:
+    layouts: dict[int, tuple[int, int, int]] = {}
+    for k, (chunk_pos, conns_in_chunk) in enumerate(chunks):
         f.seek(chunk_pos)
         if times_only:  # only the index after the chunk is needed
             chunk_header, compressed = _skip(f, _CHUNK), b""
@@ -146,13 +175,17 @@ def _gather(
             continue
         body = None if times_only else _decompressed(chunk_header, compressed)
         for conn, entry in entries:
-            into = gathered.setdefault(topic_of[conn], _Topic())
+            topic = topic_of[conn]
+            into = gathered.get(topic) or gathered.setdefault(topic, _Topic(expected[topic]))
             into.time.append(entry["sec"].astype(np.int64) * 1_000_000_000 + entry["nsec"])
             into.conn.append(np.full(len(entry), conn, dtype=np.int64))
             if body is not None:
-                sizes, data = _messages_at(body, entry["offset"].astype(np.int64), conn)
-                into.sizes.append(sizes)
-                into.data.append(data)
+                offsets = entry["offset"].astype(np.int64)
+                if conn not in layouts:
+                    layouts[conn] = _header_layout(body, int(offsets[0]), conn)
+                sizes = _sizes(body, offsets, conn, layouts[conn])
+                room = into.room(sizes, most=(len(chunks) - k) * len(body))
+                ros1_kernel.copy_messages(body, offsets, layouts[conn][0], sizes, room)
     if indexed != counts:
         raise Damage("the chunk infos and the index data disagree on message counts")
     return gathered
@@ -166,44 +199,44 @@ def _decompressed(header: dict[str, bytes], compressed: bytes) -> np.ndarray:
     return data
 
 
-def _messages_at(body: np.ndarray, offsets: np.ndarray, conn: int) -> tuple[np.ndarray, np.ndarray]:
-    """(sizes, bytes back to back) of the message data records at `offsets` in a chunk."""
-    if len(offsets) == 0:
-        return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.uint8)
-    if offsets.max() + 8 > len(body):
-        raise Damage("an index entry points past its chunk")
-    header_len = _uint32_at(body, offsets)
-    if (header_len != header_len[0]).any():
-        raise Damage("message headers of one connection differ in length")
-    first = int(offsets[0]) + 4
-    blob = body[first : first + int(header_len[0])].tobytes()
+def _header_layout(body: np.ndarray, first: int, conn: int) -> tuple[int, int, int]:
+    """(length, op offset, conn offset) of the header of a connection's message data
+    record at `first` in a chunk; every later record of it must be laid out the same
+    (ROS 1 writes op, conn and time, always), as `_sizes` checks."""
+    if first + 4 > len(body):
+        raise Damage(_PROBLEMS[ros1_kernel.PAST_END])
+    length = int.from_bytes(body[first : first + 4].tobytes(), "little")
+    if first + 4 + length > len(body):
+        raise Damage(_PROBLEMS[ros1_kernel.HEADER_PAST_END])
+    blob = body[first + 4 : first + 4 + length].tobytes()
     fields = header_fields(blob)
     if fields.get("op") != bytes([_MSGDATA]) or field_uint32(fields, "conn") != conn:
-        raise Damage("an index entry does not point at a message of its connection")
-    size_at = offsets + 4 + header_len
-    if size_at.max() + 4 > len(body):
-        raise Damage("a message header runs past its chunk")
-    # Every header laid out as the first: its op and conn values where the first has them.
+        raise Damage(_PROBLEMS[ros1_kernel.NOT_A_MESSAGE])
     at = _value_offsets(blob)
-    op = body[offsets + 4 + at["op"]]
-    if (op != _MSGDATA).any() or (_uint32_at(body, offsets + 4 + at["conn"]) != conn).any():
-        raise Damage("an index entry does not point at a message of its connection")
-    sizes = _uint32_at(body, size_at)
-    start = size_at + 4
-    if (start + sizes).max() > len(body):
-        raise Damage("a message runs past its chunk")
-    steps = np.diff(start)
-    if (sizes == sizes[0]).all() and len(start) > 1 and (steps == steps[0]).all() and steps[0] > 0:
-        # a fixed layout, written at a fixed stride (every cycle writes the same topics)
-        rows = np.lib.stride_tricks.as_strided(
-            body[int(start[0]) :], shape=(len(start), int(sizes[0])), strides=(int(steps[0]), 1)
-        )
-        data = rows.reshape(-1)  # a copy: the rows are not contiguous
-    elif (sizes == sizes[0]).all():  # a fixed layout: one 2-D gather
-        data = body[start[:, None] + np.arange(int(sizes[0]))].reshape(-1)
-    else:
-        data = _runs(body, start, sizes)
-    return sizes, data
+    return length, at["op"], at["conn"]
+
+
+def _sizes(
+    body: np.ndarray, offsets: np.ndarray, conn: int, layout: tuple[int, int, int]
+) -> np.ndarray:
+    """The data lengths of connection `conn`'s message data records at `offsets` in a
+    chunk, whose headers have the `layout` of `_header_layout`."""
+    length, op_at, conn_at = layout
+    sizes, status, _ = ros1_kernel.message_sizes(
+        body, offsets, conn, length, op_at, conn_at, _MSGDATA
+    )
+    if status != ros1_kernel.OK:
+        raise Damage(_PROBLEMS[status])
+    return sizes
+
+
+_PROBLEMS = {
+    ros1_kernel.PAST_END: "an index entry points past its chunk",
+    ros1_kernel.HEADER_LENGTH: "message headers of one connection differ in length",
+    ros1_kernel.NOT_A_MESSAGE: "an index entry does not point at a message of its connection",
+    ros1_kernel.HEADER_PAST_END: "a message header runs past its chunk",
+    ros1_kernel.DATA_PAST_END: "a message runs past its chunk",
+}
 
 
 def _runs(source: np.ndarray, starts: np.ndarray, sizes: np.ndarray) -> np.ndarray:
@@ -223,11 +256,6 @@ def _value_offsets(blob: bytes) -> dict[str, int]:
     return at
 
 
-def _uint32_at(body: np.ndarray, at: np.ndarray) -> np.ndarray:
-    """(N,) int64 little-endian uint32 values at byte offsets `at` of `body`."""
-    return body[at[:, None] + np.arange(4)].copy().view("<u4").reshape(-1).astype(np.int64)
-
-
 def _fill(raw: RawMessages, got: _Topic, rank: dict[int, int], times_only: bool) -> None:
     """`raw` given the topic's messages in rosbags' order: by time, then connection, then file."""
     if not got.time:
@@ -243,19 +271,13 @@ def _fill(raw: RawMessages, got: _Topic, rank: dict[int, int], times_only: bool)
     if times_only:
         return
     sizes = np.concatenate(got.sizes)
-    raw.data = bytearray(int(sizes.sum()))
-    into = np.frombuffer(raw.data, dtype=np.uint8)
-    if order is None:  # the usual bag: each chunk's bytes copied once, into place
-        at = 0
-        for i, piece in enumerate(got.data):
-            into[at : at + len(piece)] = piece
-            at += len(piece)
-            got.data[i] = None  # let each piece go once copied: the topic is held once
-    else:
+    del got.data[got.used :]  # sized by a guess: what it did not fill
+    if order is not None:
         starts = np.cumsum(sizes) - sizes
         sizes = sizes[order]
-        into[:] = _runs(np.concatenate(got.data), starts[order], sizes)
-    got.data.clear()
+        source = np.frombuffer(bytes(got.data), dtype=np.uint8)  # a copy to reorder from
+        np.frombuffer(got.data, dtype=np.uint8)[:] = _runs(source, starts[order], sizes)
+    raw.data, got.data = got.data, bytearray()
     raw.sizes.frombytes(sizes.astype(np.int64).tobytes())
 
 
