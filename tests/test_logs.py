@@ -841,8 +841,13 @@ def test_csv_decimal_times_take_the_vectorized_path(monkeypatch: pytest.MonkeyPa
 
     monkeypatch.setattr(csv_columns, "parse_ns", lambda *a: pytest.fail("per-row parse"))
     texts = pa.array(["1700000000.123456789", "-0.5", " 2. ", ".0000000015", "3"])
-    got = csv_columns.parse_ns_array(texts, "x.csv")
-    assert got.tolist() == [1700000000123456789, -500000000, 2000000000, 2, 3000000000]
+    want = [1700000000123456789, -500000000, 2000000000, 2, 3000000000]
+    assert csv_columns.parse_ns_array(texts, "x.csv").tolist() == want
+    # Arrow's other layouts: 64-bit offsets, a slice, several chunks.
+    large = pa.array(["x", *texts.to_pylist()], type=pa.large_string()).slice(1)
+    assert csv_columns.parse_ns_array(large, "x.csv").tolist() == want
+    chunked = pa.chunked_array([texts.slice(0, 2), texts.slice(2)])
+    assert csv_columns.parse_ns_array(chunked, "x.csv").tolist() == want
 
 
 def test_inspect_does_not_count_ignored_joints_as_extra(

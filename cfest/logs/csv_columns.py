@@ -9,6 +9,7 @@ import pyarrow as pa
 import pyarrow.compute as pc
 
 from cfest.errors import DataError, LogFormatError, TopicNotFound
+from cfest.logs import csv_kernel
 from cfest.logs import csv_schema as schema
 from cfest.signals import HEADERLESS_TYPES, IMU, JOINT_STATE, Stream
 
@@ -52,37 +53,38 @@ def parse_ns(texts: list[str], source: str) -> np.ndarray:
 
 
 _MAX_NS = 2**63 - 1  # int64 nanoseconds
-# The decimals `parse_ns` reads exactly, in ASCII (RE2's \s and \d are ASCII only).
-_DECIMAL_ARROW = r"^[ \t\n\r\f\v]*[+-]?([0-9]+\.?[0-9]*|\.[0-9]+)[ \t\n\r\f\v]*$"
-_PARTS_ARROW = r"^[+-]?(?P<whole>[0-9]*)(?:\.(?P<frac>[0-9]*))?$"
 
 
 def parse_ns_array(texts: pa.Array | pa.ChunkedArray, source: str) -> np.ndarray:
-    """`parse_ns` of a column of texts (no nulls), in Arrow's compute kernels.
+    """`parse_ns` of a column of texts (no nulls), in one compiled pass over Arrow's bytes.
 
     The usual column, decimals within int64 nanoseconds, is parsed without a
-    Python object per row; any other (scientific notation, non-ASCII digits or
-    spaces, a text that is not a number, a time out of range) goes through
-    `parse_ns`, for its exact rounding and its error naming the row.
+    Python object per row (`csv_kernel.decimal_ns`); any other (scientific
+    notation, non-ASCII digits or spaces, a text that is not a number, a time
+    out of range) goes through `parse_ns`, for its exact rounding and its error
+    naming the row.
     """
+    chunks = texts.chunks if isinstance(texts, pa.ChunkedArray) else [texts]
+    out = np.empty(len(texts), dtype=np.int64)
+    at = 0
+    for chunk in chunks:
+        if not _decimals(chunk, out[at : at + len(chunk)]):
+            return parse_ns(texts.to_pylist(), source)
+        at += len(chunk)
+    return out
+
+
+def _decimals(texts: pa.Array, out: np.ndarray) -> bool:
+    """`out` given a string array's decimals; False if one is of another form."""
     if len(texts) == 0:
-        return np.zeros(0, dtype=np.int64)
-    if not pc.all(pc.match_substring_regex(texts, _DECIMAL_ARROW)).as_py():
-        return parse_ns(texts.to_pylist(), source)
-    trimmed = pc.utf8_trim_whitespace(texts)
-    parts = pc.extract_regex(trimmed, _PARTS_ARROW)
-    whole = pc.struct_field(parts, "whole")
-    frac = pc.struct_field(parts, "frac")
-    if pc.max(pc.utf8_length(whole)).as_py() > 10:
-        return parse_ns(texts.to_pylist(), source)  # past int64 nanoseconds, or close: exactly
-    seconds = _int64(pc.if_else(pc.equal(whole, ""), "0", whole))
-    if (seconds >= _MAX_NS // 1_000_000_000).any():
-        return parse_ns(texts.to_pylist(), source)
-    nine = _int64(pc.utf8_rpad(pc.utf8_slice_codeunits(frac, 0, 9), 9, "0"))
-    up = _flags(pc.greater_equal(pc.utf8_slice_codeunits(frac, 9, 10), "5"))
-    ns = seconds * 1_000_000_000 + nine + up
-    negative = _flags(pc.starts_with(trimmed, "-"))
-    return np.where(negative, -ns, ns)
+        return True
+    if texts.null_count or texts.type not in (pa.string(), pa.large_string()):
+        return False
+    _, offsets, data = texts.buffers()
+    kind = np.int32 if texts.type == pa.string() else np.int64
+    offsets = np.frombuffer(offsets, dtype=kind)[texts.offset : texts.offset + len(texts) + 1]
+    data = np.zeros(0, np.uint8) if data is None else np.frombuffer(data, dtype=np.uint8)
+    return csv_kernel.decimal_ns(data, offsets.astype(np.int64), out) < 0
 
 
 def _int64(texts: pa.Array | pa.ChunkedArray) -> np.ndarray:
