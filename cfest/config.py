@@ -457,7 +457,25 @@ def _check_urdf(path: Path, urdf: Path) -> Path:
             f"{path}: URDF '{urdf}' does not parse: its root element is <{root.tag}>; "
             "expected <robot>"
         )
+    found = next(filter(None, map(_xacro, root.iter())), None)
+    if found is not None:
+        raise ConfigError(
+            f"{path}: URDF '{urdf}' is a xacro file ({found}), which URDF readers skip or "
+            f"misread; expand it first: xacro {urdf.name} > robot.urdf"
+        )
     return urdf
+
+
+_XACRO = "{http://www.ros.org/wiki/xacro}"
+
+
+def _xacro(element: ElementTree.Element) -> str | None:
+    """What of xacro's an element is or holds, if anything."""
+    tag = element.tag if isinstance(element.tag, str) else ""
+    if tag.startswith(_XACRO):
+        return f"it has <xacro:{tag[len(_XACRO) :]}>"
+    value = next((v for v in element.attrib.values() if "${" in v or "$(" in v), None)
+    return None if value is None else f"its <{tag}> holds the expression '{value}'"
 
 
 def _parse_base(t: _Table) -> BaseConfig:

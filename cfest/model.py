@@ -18,6 +18,10 @@ constraint holds at that point. See `contact_point_kinematics`.
 from __future__ import annotations
 
 import os
+import sys
+import tempfile
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from functools import cached_property
 
@@ -198,15 +202,52 @@ def load_model(config: RobotConfig | str | os.PathLike[str]) -> RobotModel:
 
 def _build_pinocchio(config: RobotConfig) -> pin.Model:
     """The URDF's model; a free-flyer base gets its 6-DoF root joint, unless the URDF
-    declares it (a ``floating`` joint from a world link to the base link)."""
+    declares it (a ``floating`` joint from a world link to the base link).
+
+    urdfdom reports some faults only on stderr and goes on without the part it
+    could not read (a mass that is not a number leaves its link without
+    inertia): its complaints are caught and made an error.
+    """
+    complaints = _stderr_of_c()
     try:
-        model = pin.buildModelFromUrdf(str(config.urdf))
-        if config.base.kind == "free_flyer" and not _floats(model, config.base.link):
-            model = pin.buildModelFromUrdf(str(config.urdf), pin.JointModelFreeFlyer())
-        return model
+        with complaints as said:
+            model = pin.buildModelFromUrdf(str(config.urdf))
+            if config.base.kind == "free_flyer" and not _floats(model, config.base.link):
+                model = pin.buildModelFromUrdf(str(config.urdf), pin.JointModelFreeFlyer())
     except (RuntimeError, ValueError) as err:
         first = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
-        raise ConfigError(f"URDF '{config.urdf}' does not parse: {first}") from err
+        raise ConfigError(
+            f"{config.path}: URDF '{config.urdf}' does not parse: {_errors(said()) or first}"
+        ) from err
+    if _errors(said()):
+        raise ConfigError(f"{config.path}: URDF '{config.urdf}' does not parse: {_errors(said())}")
+    return model
+
+
+def _errors(lines: list[str]) -> str:
+    """urdfdom's ``Error: ...`` lines, joined (where in its sources is left out)."""
+    return "; ".join(line.split("Error:", 1)[1].strip() for line in lines if "Error:" in line)
+
+
+@contextmanager
+def _stderr_of_c() -> Iterator[Callable[[], list[str]]]:
+    """The lines C code writes to file descriptor 2 in the block, kept from the terminal."""
+    lines: list[str] = []
+    try:
+        saved = os.dup(2)
+    except OSError:  # no stderr to take over
+        yield lambda: lines
+        return
+    with tempfile.TemporaryFile() as caught:
+        sys.stderr.flush()
+        os.dup2(caught.fileno(), 2)
+        try:
+            yield lambda: lines
+        finally:
+            os.dup2(saved, 2)
+            os.close(saved)
+            caught.seek(0)
+            lines.extend(caught.read().decode(errors="replace").splitlines())
 
 
 def _floats(model: pin.Model, link: str) -> bool:

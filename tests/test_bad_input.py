@@ -417,6 +417,16 @@ CASES = [
          r"robot\.toml: not valid TOML: .*\(at line \d+, column \d+\)"),
     Case("urdf_not_a_robot", _robot(lambda t: t, urdf=lambda u: "<sdf version='1.6'/>"), 2,
          r"robot\.toml: URDF '.*planar_biped\.urdf' does not parse: its root element is <sdf>; expected <robot>"),
+    # A xacro file named as the URDF: urdfdom read '${m}' as no mass, and the estimate ran on
+    # a robot of a quarter its weight.
+    Case("urdf_is_xacro", _robot(lambda t: t, urdf=lambda u: re.sub(r'<mass value="[^"]+"', '<mass value="${m}"', u, count=1)), 2,
+         r"robot\.toml: URDF '.*planar_biped\.urdf' is a xacro file \(its <mass> holds the expression "
+         r"'\$\{m\}'\), which URDF readers skip or misread; expand it first: xacro planar_biped\.urdf > robot\.urdf$"),
+    # A number urdfdom cannot read: it said so on stderr only, and left the link out of the
+    # dynamics.
+    Case("urdf_mass_not_a_number", _robot(lambda t: t, urdf=lambda u: re.sub(r'<mass value="(\d+)\.(\d+)"', r'<mass value="\1,\2"', u, count=1)), 2,
+         r"robot\.toml: URDF '.*planar_biped\.urdf' does not parse: Inertial: mass \[20,0\] is not a float; "
+         r"Could not parse inertial element for Link \[body\]$"),
     Case("config_typo_key", _robot(replace_once("joint_states =", "joint_state =")), 2,
          r"robot\.toml: missing required key 'topics\.joint_states'; found unknown key 'topics\.joint_state', a typo\?"),
     Case("config_typo_table", _robot(replace_once("[windows]", "[window]")), 2,
