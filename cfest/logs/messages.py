@@ -251,7 +251,7 @@ def _decode_each(raw: RawMessages, spec: TypeSpec) -> Stream:
         )
     deserialize = store.deserialize_ros1 if raw.encoding == "ros1" else store.deserialize_cdr
     n, offsets, data = len(raw), raw.offsets(), memoryview(raw.data)
-    sets = _JointSets(raw)
+    sets = _JointSets(n)
     header = np.zeros(n, dtype=np.int64) if spec.header else None
     frames: list[str] = []  # the frame_id of each joint set's first message
     for i in range(n):
@@ -329,9 +329,7 @@ def _decode_by_layout(raw: RawMessages, spec: TypeSpec) -> Stream | None:
             stream = _decode_fixed(one, spec)
             if stream is None:
                 return None
-            unique = len(set(stream.names)) == len(stream.names)
-            key = frozenset(stream.names) if unique else stream.names
-            pieces.setdefault(key, []).append((rows, stream))
+            pieces.setdefault(_set_of(stream.names), []).append((rows, stream))
             left, messages = left[~same], messages[~same]
     sets = sorted(pieces.values(), key=lambda ps: min(int(rows[0]) for rows, _ in ps))
     return _with_parts([_join_pieces(raw, ps) for ps in sets])
@@ -387,6 +385,12 @@ def _join_pieces(raw: RawMessages, pieces: list[tuple[np.ndarray, Stream]]) -> S
     return Stream(raw.topic, raw.msgtype, log_time, header, fields, first.names, first.frame_id)
 
 
+def _set_of(names: tuple[str, ...]) -> Hashable:
+    """The joint set messages naming `names` belong to: the same joints in any order
+    (joints named twice: only in this order; `joint_order` tells of the repeat)."""
+    return frozenset(names) if len(set(names)) == len(names) else names
+
+
 class _JointSets:
     """The joint sets of a topic's messages, for `_decode_each`.
 
@@ -395,18 +399,16 @@ class _JointSets:
     one driver per leg) has one set per publisher.
     """
 
-    def __init__(self, raw: RawMessages) -> None:
-        self.raw = raw
+    def __init__(self, count: int) -> None:
         self.names: list[tuple[str, ...]] = []
         self.keys: dict[Hashable, int] = {}
-        self.member = np.zeros(len(raw), dtype=np.int64)
+        self.member = np.zeros(count, dtype=np.int64)  # each message's set
         self.columns: list[dict[str, np.ndarray]] = []
 
     def of(self, i: int, names: tuple[str, ...]) -> tuple[int, np.ndarray | None]:
         """Message `i`'s set, and the permutation of its values into the set's order
         (None: already in it)."""
-        unique = len(set(names)) == len(names)  # else `joint_order` tells of the repeat
-        key: Hashable = frozenset(names) if unique else names
+        key = _set_of(names)
         g = self.keys.get(key)
         if g is None:
             g = self.keys[key] = len(self.names)
