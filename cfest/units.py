@@ -10,6 +10,7 @@ expected. These are notes, not errors: a log can be odd and right.
 from __future__ import annotations
 
 import numpy as np
+import pinocchio as pin
 
 from cfest.model import RobotModel
 from cfest.signals import SignalSet
@@ -21,15 +22,41 @@ ACCEL_MEDIAN_RANGE = (0.5 * GRAVITY, 2.0 * GRAVITY)  # [m/s^2]
 GYRO_LIMIT = 35.0  # [rad/s]: 2000 deg/s, the widest range of common MEMS gyroscopes
 LIMIT_SLACK = 0.2  # [rad or m] beyond a URDF joint limit before a position counts as outside
 OUTSIDE_FRACTION = 0.01  # of the samples outside a joint's limits before it is noted
+INERTIA_SLACK = 0.01  # of the largest principal moment: a CAD export's rounding is not noted
 _STRIDE = 10  # every 10th sample is enough for a median or a percentile
 
 
 def unit_notes(signals: SignalSet, robot: RobotModel) -> list[str]:
-    """One line per signal whose values suggest other units than cfest reads."""
+    """One line per signal whose values suggest other units than cfest reads, and per
+    URDF body whose inertia no rigid body has."""
     return [
         *_imu_notes(signals, robot.config.topics.imu or "the IMU"),
         *_joint_notes(signals, robot),
+        *inertia_notes(robot),
     ]
+
+
+def inertia_notes(robot: RobotModel) -> list[str]:
+    """One line per body of the URDF whose rotational inertia no rigid body has: a
+    principal moment below 0, or one above the sum of the other two (a CAD export's
+    slip, or a frame mix-up). The base rows of the dynamics use every body's."""
+    model, notes = robot.model, []
+    for j in range(1, model.njoints):
+        moments = np.linalg.eigvalsh(model.inertias[j].inertia)  # ascending
+        slack = 1e-9 + INERTIA_SLACK * float(np.max(np.abs(moments)))
+        if moments[0] >= -slack and moments[0] + moments[1] >= moments[2] - slack:
+            continue
+        link = next(
+            (f.name for f in model.frames if f.parentJoint == j and f.type == pin.FrameType.BODY),
+            model.names[j],
+        )
+        shown = ", ".join(f"{m:.4g}" for m in moments)
+        notes.append(
+            f"URDF: the inertia of link '{link}' (with what is fixed to it) has principal "
+            f"moments {shown} kg m^2, which no rigid body has (each must be >= 0 and at most "
+            "the sum of the other two): the forces use it; check the URDF's <inertia>"
+        )
+    return notes
 
 
 def _imu_notes(signals: SignalSet, topic: str) -> list[str]:

@@ -91,3 +91,25 @@ def test_joint_positions_in_degrees(jog) -> None:  # type: ignore[no-untyped-def
         > 0.01
     ]
     assert len(notes) >= 2
+
+
+def test_an_inertia_no_rigid_body_has(tmp_path: Path) -> None:
+    """A principal moment above the sum of the other two (a CAD export's slip) is noted,
+    naming the link; the bundled robots' inertias are not."""
+    import re
+    import shutil
+
+    from cfest.units import inertia_notes
+
+    for config in ("planar_biped", "solo12"):  # solo12's URDF: example-robot-data, a test extra
+        assert inertia_notes(load_model(ROOT / "robots" / config)) == []
+    folder = tmp_path / "robot"
+    shutil.copytree(ROOT / "robots" / "planar_biped", folder)
+    urdf = folder / "planar_biped.urdf"
+    text = urdf.read_text()
+    at = re.compile(r'ixx="[^"]+"').search(text, text.index('<link name="left_shank"'))
+    urdf.write_text(text[: at.start()] + 'ixx="0.5"' + text[at.end() :])
+    notes = inertia_notes(load_model(folder))
+    assert len(notes) == 1
+    assert notes[0].startswith("URDF: the inertia of link 'left_shank' (with what is fixed to it)")
+    assert "which no rigid body has" in notes[0]
