@@ -12,6 +12,7 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
+from cfest.errors import CfestError
 from cfest.model import RobotModel
 from cfest.signals import SignalSet
 
@@ -22,6 +23,7 @@ ACCEL_MEDIAN_RANGE = (0.5 * GRAVITY, 2.0 * GRAVITY)  # [m/s^2]
 GYRO_LIMIT = 35.0  # [rad/s]: 2000 deg/s, the widest range of common MEMS gyroscopes
 LIMIT_SLACK = 0.2  # [rad or m] beyond a URDF joint limit before a position counts as outside
 OUTSIDE_FRACTION = 0.01  # of the samples outside a joint's limits before it is noted
+MOUNTING_ANGLE = 45.0  # [deg] between the mean specific force and the base's up
 INERTIA_SLACK = 0.01  # of the largest principal moment: a CAD export's rounding is not noted
 _STRIDE = 10  # every 10th sample is enough for a median or a percentile
 
@@ -31,8 +33,40 @@ def unit_notes(signals: SignalSet, robot: RobotModel) -> list[str]:
     URDF body whose inertia no rigid body has."""
     return [
         *_imu_notes(signals, robot.config.topics.imu or "the IMU"),
+        *_mounting_notes(signals, robot),
         *_joint_notes(signals, robot),
         *inertia_notes(robot),
+    ]
+
+
+def _mounting_notes(signals: SignalSet, robot: RobotModel) -> list[str]:
+    """The IMU's mean specific force, in the base frame, far from the base's up: on a
+    robot that is mostly upright it points up, unless the mounting is configured wrong."""
+    from cfest.base_motion import base_geometry  # the IMU's pose in the base
+
+    acc = signals.imu_linear_acceleration
+    if acc is None or not len(acc):
+        return []
+    try:
+        geometry = base_geometry(robot)
+    except CfestError:
+        return []  # the estimate says what is wrong with the IMU's frame
+    mean = np.mean(acc[::_STRIDE], axis=0) @ geometry.rotation_base_imu.T
+    size = float(np.linalg.norm(mean))
+    if size < ACCEL_MEDIAN_RANGE[0]:
+        return []  # in g, or without gravity: `_imu_notes` says so
+    up = np.array([0.0, 0.0, 1.0])
+    if not geometry.free_flyer:  # a planar base does not turn: its up is the world's
+        up = geometry.rotation_world_base.T @ up
+    angle = float(np.degrees(np.arccos(np.clip(mean @ up / size, -1.0, 1.0))))
+    if angle <= MOUNTING_ANGLE:
+        return []
+    shown = ", ".join(f"{v:.2f}" for v in mean / size)
+    return [
+        f"topic '{robot.config.topics.imu}': its mean specific force points {angle:.0f} deg "
+        f"from the base's up (base-frame direction {shown}); on a robot that is mostly "
+        "upright it points up: is the IMU's mounting right ([imu] frame, xyz and rpy in "
+        "robot.toml)?"
     ]
 
 

@@ -113,3 +113,24 @@ def test_an_inertia_no_rigid_body_has(tmp_path: Path) -> None:
     assert len(notes) == 1
     assert notes[0].startswith("URDF: the inertia of link 'left_shank' (with what is fixed to it)")
     assert "which no rigid body has" in notes[0]
+
+
+def test_an_imu_mounted_otherwise_than_configured(jog) -> None:  # type: ignore[no-untyped-def]
+    """An IMU upside down, or turned on its side, against the config: its mean specific force
+    points away from the base's up, and the note gives the angle."""
+    signals, robot = jog
+    acc = signals.imu_linear_acceleration
+    flipped = dataclasses.replace(signals, imu_linear_acceleration=acc * [1.0, -1.0, -1.0])
+    (note,) = unit_notes(flipped, robot)
+    assert note.startswith("topic '/imu/data': its mean specific force points 180 deg from")
+    assert note.endswith("is the IMU's mounting right ([imu] frame, xyz and rpy in robot.toml)?")
+    side = dataclasses.replace(signals, imu_linear_acceleration=acc[:, [0, 2, 1]] * [1, -1, 1])
+    (note,) = unit_notes(side, robot)
+    assert "points 90 deg from the base's up (base-frame direction " in note
+    tilted = np.radians(30.0)  # a slope, or a lean: within what a mostly upright robot shows
+    turn = np.array(
+        [[1, 0, 0], [0, np.cos(tilted), -np.sin(tilted)], [0, np.sin(tilted), np.cos(tilted)]]
+    )
+    assert (
+        unit_notes(dataclasses.replace(signals, imu_linear_acceleration=acc @ turn.T), robot) == []
+    )
