@@ -303,6 +303,8 @@ def _decode_by_layout(raw: RawMessages, spec: TypeSpec) -> Stream | None:
     field, has a few layouts. None when it has more than `MAX_LAYOUTS`, or
     when one is not fixed (`_decode_each` then decodes message by message).
     """
+    from cfest.logs.copy_kernel import copy_runs  # numba: only for topics of several layouts
+
     if raw.typestore is None:
         return None
     sizes = np.frombuffer(raw.sizes, dtype=np.int64)
@@ -312,7 +314,8 @@ def _decode_by_layout(raw: RawMessages, spec: TypeSpec) -> Stream | None:
     count = 0
     for size in np.unique(sizes).tolist():
         left = np.flatnonzero(sizes == size)
-        messages = buf[starts[left][:, None] + np.arange(size)]  # (n, size)
+        messages = np.empty((len(left), size), dtype=np.uint8)  # these messages, a row each
+        copy_runs(buf, starts[left], sizes[left], messages.reshape(-1))
         while len(left):
             count += 1
             if count > MAX_LAYOUTS or size == 0:

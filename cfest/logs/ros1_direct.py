@@ -30,6 +30,7 @@ from typing import BinaryIO
 import numpy as np
 
 from cfest.logs import ros1_kernel
+from cfest.logs.copy_kernel import copy_runs
 from cfest.logs.records import RawMessages
 from cfest.logs.ros1_salvage import (
     MAGIC,
@@ -185,7 +186,8 @@ def _gather(
                     layouts[conn] = _header_layout(body, int(offsets[0]), conn)
                 sizes = _sizes(body, offsets, conn, layouts[conn])
                 room = into.room(sizes, most=(len(chunks) - k) * len(body))
-                ros1_kernel.copy_messages(body, offsets, layouts[conn][0], sizes, room)
+                data_at = offsets + (4 + layouts[conn][0] + 4)  # past both lengths and the header
+                copy_runs(body, data_at, sizes, room)
     if indexed != counts:
         raise Damage("the chunk infos and the index data disagree on message counts")
     return gathered
@@ -239,12 +241,6 @@ _PROBLEMS = {
 }
 
 
-def _runs(source: np.ndarray, starts: np.ndarray, sizes: np.ndarray) -> np.ndarray:
-    """``source[starts[i] : starts[i] + sizes[i]]`` for every i, back to back."""
-    ends = np.cumsum(sizes)
-    return source[np.arange(int(ends[-1])) + np.repeat(starts - (ends - sizes), sizes)]
-
-
 def _value_offsets(blob: bytes) -> dict[str, int]:
     """Where each ``length, name=value`` field's value starts in a record header."""
     at, pos = {}, 0
@@ -276,7 +272,7 @@ def _fill(raw: RawMessages, got: _Topic, rank: dict[int, int], times_only: bool)
         starts = np.cumsum(sizes) - sizes
         sizes = sizes[order]
         source = np.frombuffer(bytes(got.data), dtype=np.uint8)  # a copy to reorder from
-        np.frombuffer(got.data, dtype=np.uint8)[:] = _runs(source, starts[order], sizes)
+        copy_runs(source, starts[order], sizes, np.frombuffer(got.data, np.uint8))
     raw.data, got.data = got.data, bytearray()
     raw.sizes.frombytes(sizes.astype(np.int64).tobytes())
 

@@ -3,9 +3,8 @@
 A message data record in a decompressed chunk is ``header length (uint32),
 header, data length (uint32), data``. Given each message's record offset,
 `message_sizes` checks its header (length, op, connection) and bounds and
-reads its data length; `copy_messages` puts the data back to back. One pass
-each, with no index arrays: numpy's fancy indexing would build one of a
-message's every byte.
+reads its data length in one pass; `cfest.logs.copy_kernel.copy_runs` then
+puts the data back to back.
 """
 
 from __future__ import annotations
@@ -48,14 +47,3 @@ def message_sizes(body, offsets, conn, header_length, op_at, conn_at, op):  # ty
             return sizes, DATA_PAST_END, i
         sizes[i] = size
     return sizes, OK, 0
-
-
-@njit(cache=True, nogil=True)
-def copy_messages(body, offsets, header_length, sizes, out):  # type: ignore[no-untyped-def]
-    """Each record's data (`sizes` from `message_sizes`) into `out`, back to back."""
-    at = 0
-    for i in range(len(offsets)):
-        start = offsets[i] + 4 + header_length + 4
-        size = sizes[i]
-        out[at : at + size] = body[start : start + size]
-        at += size
