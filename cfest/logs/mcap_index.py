@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 from isal.isal_zlib import crc32  # zlib's CRC-32, about 5x faster
 
+from cfest.logs.copy_kernel import copy_runs
 from cfest.logs.records import RawMessages
 
 # MCAP record layout (https://mcap.dev/spec): opcode u8, content length u64, content.
@@ -303,5 +304,6 @@ def _cut_messages(buf: np.ndarray, offsets: np.ndarray, cids: np.ndarray) -> Any
             return np.zeros(0, np.uint8), sizes, times
         rows = _windows(buf, int(sizes[0]))[starts]
         return rows.reshape(-1), sizes, times
-    index = np.repeat(starts - np.concatenate([[0], np.cumsum(sizes)[:-1]]), sizes)
-    return buf[index + np.arange(int(sizes.sum()))], sizes, times
+    data = np.empty(int(sizes.sum()), dtype=np.uint8)
+    copy_runs(buf, starts, sizes, data)  # no index of every byte, as numpy would build
+    return data, sizes, times
