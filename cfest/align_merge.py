@@ -74,12 +74,12 @@ def merge_joint_sets(
         if not new:
             continue
         at, times = _clocks(stream, part, config.time_source)
+        gaps = [max_gap if config.urdf_joint_name(part.names[k]) in needed else None for k in new]
         for field, values in stream.fields.items():
-            block = np.full((len(stream), len(new)), np.nan)
+            block = np.full((len(stream), len(new)), np.nan)  # NaN where the part lacks it
             source = part.fields.get(field)
-            for j, k in enumerate(new):
-                if source is not None and source.ndim == 2:
-                    gap = max_gap if config.urdf_joint_name(part.names[k]) in needed else None
+            if source is not None and source.ndim == 2:
+                for j, (k, gap) in enumerate(zip(new, gaps, strict=True)):
                     block[:, j] = interpolate(at, times, source[:, k], gap)
             fields[field] = np.concatenate([values.reshape(len(values), -1), block], axis=1)
         names += [part.names[k] for k in new]
@@ -115,11 +115,9 @@ def interpolate(
     x, xp = (at - base).astype(float), (times - base).astype(float)
     out = np.interp(x, xp, values)
     if max_gap is not None:
-        after = np.searchsorted(times, at, side="left")
-        inside = (after > 0) & (after < len(times))
-        hit = np.zeros(len(at), dtype=bool)
-        hit[after < len(times)] = times[after[after < len(times)]] == at[after < len(times)]
-        span = np.zeros(len(at), dtype=np.int64)
-        span[inside] = times[after[inside]] - times[after[inside] - 1]
-        out[~(hit | (inside & (span <= max_gap)))] = np.nan
+        after = np.searchsorted(times, at, side="left")  # the first sample at or after
+        next_at = times[np.minimum(after, len(times) - 1)]
+        before = times[np.maximum(after - 1, 0)]
+        inside = (after > 0) & (after < len(times)) & (next_at - before <= max_gap)
+        out[~(inside | (next_at == at))] = np.nan  # at a sample itself: its value
     return out

@@ -219,8 +219,9 @@ def _build_pinocchio(config: RobotConfig) -> pin.Model:
         raise ConfigError(
             f"{config.path}: URDF '{config.urdf}' does not parse: {_errors(said()) or first}"
         ) from err
-    if _errors(said()):
-        raise ConfigError(f"{config.path}: URDF '{config.urdf}' does not parse: {_errors(said())}")
+    errors = _errors(said())
+    if errors:
+        raise ConfigError(f"{config.path}: URDF '{config.urdf}' does not parse: {errors}")
     return model
 
 
