@@ -177,10 +177,12 @@ def _gather(
         body = None if times_only else _decompressed(chunk_header, compressed)
         for conn, entry in entries:
             topic = topic_of[conn]
-            into = gathered.get(topic) or gathered.setdefault(topic, _Topic(expected[topic]))
+            into = gathered.get(topic)
+            if into is None:
+                into = gathered[topic] = _Topic(expected[topic])
             into.time.append(entry["sec"].astype(np.int64) * 1_000_000_000 + entry["nsec"])
             into.conn.append(np.full(len(entry), conn, dtype=np.int64))
-            if body is not None:
+            if body is not None and len(entry):
                 offsets = entry["offset"].astype(np.int64)
                 if conn not in layouts:
                     layouts[conn] = _header_layout(body, int(offsets[0]), conn)
