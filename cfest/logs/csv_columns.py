@@ -87,10 +87,6 @@ def _decimals(texts: pa.Array, out: np.ndarray) -> bool:
     return csv_kernel.decimal_ns(data, offsets.astype(np.int64), out) < 0
 
 
-def _int64(texts: pa.Array | pa.ChunkedArray) -> np.ndarray:
-    return np.asarray(pc.cast(texts, pa.int64()).to_numpy(zero_copy_only=False), dtype=np.int64)
-
-
 def _flags(values: pa.Array | pa.ChunkedArray) -> np.ndarray:
     return np.asarray(values.to_numpy(zero_copy_only=False), dtype=bool)
 
