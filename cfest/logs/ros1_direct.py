@@ -185,7 +185,7 @@ def _gather(
             if body is not None and len(entry):
                 offsets = entry["offset"].astype(np.int64)
                 if conn not in layouts:
-                    layouts[conn] = _header_layout(body, int(offsets[0]), conn)
+                    layouts[conn] = _header_layout(body, int(offsets[0]))
                 sizes = _sizes(body, offsets, conn, layouts[conn])
                 room = into.room(sizes, most=(len(chunks) - k) * len(body))
                 data_at = offsets + (4 + layouts[conn][0] + 4)  # past both lengths and the header
@@ -203,20 +203,19 @@ def _decompressed(header: dict[str, bytes], compressed: bytes) -> np.ndarray:
     return data
 
 
-def _header_layout(body: np.ndarray, first: int, conn: int) -> tuple[int, int, int]:
+def _header_layout(body: np.ndarray, first: int) -> tuple[int, int, int]:
     """(length, op offset, conn offset) of the header of a connection's message data
-    record at `first` in a chunk; every later record of it must be laid out the same
-    (ROS 1 writes op, conn and time, always), as `_sizes` checks."""
+    record at `first` in a chunk; every record of it, this one too, must be laid out
+    the same (ROS 1 writes op, conn and time, always) and hold its op and conn there,
+    as `_sizes` checks."""
     if first + 4 > len(body):
         raise Damage(_PROBLEMS[ros1_kernel.PAST_END])
     length = int.from_bytes(body[first : first + 4].tobytes(), "little")
     if first + 4 + length > len(body):
         raise Damage(_PROBLEMS[ros1_kernel.HEADER_PAST_END])
-    blob = body[first + 4 : first + 4 + length].tobytes()
-    fields = header_fields(blob)
-    if fields.get("op") != bytes([_MSGDATA]) or field_uint32(fields, "conn") != conn:
+    at = _value_offsets(body[first + 4 : first + 4 + length].tobytes())
+    if "op" not in at or "conn" not in at:
         raise Damage(_PROBLEMS[ros1_kernel.NOT_A_MESSAGE])
-    at = _value_offsets(blob)
     return length, at["op"], at["conn"]
 
 
