@@ -163,7 +163,7 @@ def _fit_line(run: np.ndarray, tolerance: float, out: np.ndarray) -> bool:
         line = offset + slope * k
         if not abs(line - float(run[k] - run[0] - k * step)) < tolerance:
             return False
-        out[k] = run[0] + k * step + np.int64(np.round(line))
+        out[k] = run[0] + k * step + round(line)  # half to even, as np.round
     return True
 
 

@@ -22,6 +22,7 @@ import typer
 from rich.console import Console
 
 from cfest.errors import CfestError, OutputError, UsageError, check_choice
+from cfest.kernel_cache import fast_kernel_loads
 from cfest.terminal import say
 
 app = typer.Typer(
@@ -369,23 +370,28 @@ def _check_distinct(logs: list[Path], outputs: dict[str, Path | None]) -> None:
 
 
 MMAP_THRESHOLD = 8 * 1024 * 1024  # arrays above this get their own pages, returned when freed
+TRIM_THRESHOLD = MMAP_THRESHOLD  # free heap kept at the top for the next arrays, at most
 
 
 def return_freed_memory() -> None:
-    """Have glibc's allocator give the memory of freed large arrays back to the OS.
+    """Have glibc's allocator give the memory of freed large arrays back to the OS,
+    and keep some for the arrays that follow.
 
     glibc raises its mmap threshold each time a large block is freed, up to
     32 MB, and serves later arrays below it from the heap, which does not
     shrink: a long log's 20 MB temporaries then stay resident after use. A
     fixed 8 MB threshold keeps those in their own mappings, returned when
-    freed, while arrays the size of a 10-minute log's column (4.8 MB) reuse
-    heap pages: mapping each of those afresh costs a page fault per 4 kB
-    (about 1 s of system time on that log at a 256 kB threshold, for the
-    same peak). Elsewhere (no glibc) this does nothing.
+    freed, while arrays the size of a 10-minute log's column (4.8 MB) come from
+    the heap. Fixing the threshold also fixes glibc's trim threshold, at
+    128 kB: each such column freed at the heap's top would go back to the OS
+    and the next be faulted in afresh, a page fault per 4 kB (about 0.4 s of a
+    10-minute log's estimate). Up to 8 MB of free heap is kept instead (some
+    7 MB more peak). Elsewhere (no glibc) this does nothing.
     """
     try:
         libc = ctypes.CDLL("libc.so.6")
         libc.mallopt(-3, MMAP_THRESHOLD)  # M_MMAP_THRESHOLD
+        libc.mallopt(-1, TRIM_THRESHOLD)  # M_TRIM_THRESHOLD
     except (OSError, AttributeError):
         pass
 
@@ -451,7 +457,8 @@ def main(argv: list[str] | None = None) -> int:
 
     Numerical warnings (overflow, invalid values: a log holding extreme values)
     are collected, not printed: a failed run shows only its error line, a
-    finished one a single note about them.
+    finished one a single note about them. Cached kernels load the quick way
+    (`fast_kernel_loads`).
     """
     one_blas_thread()
     return_freed_memory()
@@ -460,7 +467,7 @@ def main(argv: list[str] | None = None) -> int:
     deferred = DeferredImports()
     sys.meta_path.insert(0, deferred)
     try:
-        with warnings.catch_warnings(record=True) as caught:
+        with warnings.catch_warnings(record=True) as caught, fast_kernel_loads():
             warnings.simplefilter("always", RuntimeWarning)
             code = _run(argv)
     finally:  # as it was: `main` may run in-process (tests, scripts)
