@@ -44,12 +44,13 @@ def test_cached_kernel_loads_without_numbas_registries(tmp_path: Path) -> None:
     (tmp_path / "kern.py").write_text(KERNEL)
     probe = PROBE.format(folder=str(tmp_path))
     result = "[0.0, 1.5, 3.0, 4.5, 6.0] 15.0"
-    compiled = fresh_python(probe)
+    here = {"NUMBA_CACHE_DIR": None}  # the cache beside kern.py, in its __pycache__
+    compiled = fresh_python(probe, **here)
     assert compiled == f"{result} 0 True _load_without_refresh load_overload"
     assert list((tmp_path / "__pycache__").glob("kern.weighted-*.nbi"))
-    quick = fresh_python(probe)
+    quick = fresh_python(probe, **here)
     assert quick == f"{result} 1 False _load_without_refresh load_overload"
-    full = fresh_python(probe, CFEST_FULL_KERNEL_LOADS="1")
+    full = fresh_python(probe, CFEST_FULL_KERNEL_LOADS="1", **here)
     assert full == f"{result} 1 True load_overload load_overload"
 
 
