@@ -37,6 +37,7 @@ from typing import Literal, get_args
 import numpy as np
 
 from cfest.base_motion import (
+    AngularMotion,
     BaseGeometry,
     angular_motion,
     base_geometry,
@@ -211,8 +212,8 @@ def reconstruct_state(
             for name, width in _widths(robot).items()
         }
     segments = signals.segments if signals.segments is not None else np.array([[0, t]])
-    kept, skipped, notes, odometry = [], [], set(), {}
-    earlier = (recycle.leg_odometry or {}) if recycle is not None else {}
+    kept, skipped, notes, sources = [], [], set(), {}
+    earlier = (recycle.base_sources or {}) if recycle is not None else {}
     for start, stop in np.asarray(segments, dtype=int):
         if stop - start < MIN_SEGMENT_SAMPLES:
             skipped.append([int(start), int(stop)])
@@ -222,7 +223,7 @@ def reconstruct_state(
             contact[sl]
         )
         prior = earlier.get(sl.start) if same else None
-        found, odometry[sl.start] = _segment(
+        found, sources[sl.start] = _segment(
             signals, robot, geometry, contact, sl, noise, modes, out, same, prior
         )
         notes.update(found)
@@ -245,7 +246,7 @@ def reconstruct_state(
         a_std=out["a_std"],
         segments=np.array(kept, dtype=int),
         metadata=metadata,
-        leg_odometry=odometry,
+        base_sources=sources,
     )
 
 
@@ -342,12 +343,13 @@ def _segment(
     prior: tuple | None = None,
 ) -> tuple[set[str], tuple]:  # fmt: skip
     """Reconstruct one segment into the `out` arrays; returns notes on the base, and
-    what its leg odometry was made from (for a later `prior`).
+    what its base motion was made from (for a later `prior`).
 
     With `keep_joints` the joint parts already in `out` are this segment's, and
-    `prior`, the leg odometry of an earlier reconstruction with them, is kept
-    at the samples whose usable contacts are unchanged (if its attitude
-    filter saw the same still phases).
+    `prior` is what an earlier reconstruction with them made. If its attitude
+    filter saw the same still phases, its attitude and base acceleration are
+    this one's, and its leg odometry is kept at the samples whose usable
+    contacts are unchanged.
     """
     dt = float(np.median(np.diff(signals.stamp_ns[sl]))) * 1e-9
     causal = modes.causal
@@ -356,29 +358,14 @@ def _segment(
     else:
         position, velocity = _smooth_joints(signals, robot, contact, sl, noise, modes, out, dt)
     accel_imu = signals.imu_linear_acceleration[sl]
-    t = len(accel_imu)
-    still = None
-    if geometry.free_flyer:
-        still = _still(contact[sl], velocity, accel_imu)
-        ang = angular_motion(
-            geometry,
-            signals.imu_angular_velocity[sl],
-            accel_imu,
-            None if signals.imu_orientation is None else signals.imu_orientation[sl],
-            still,
-            dt,
-            gyro_noise=noise.gyro,
-            jerk_noise=noise.angular_jerk,
-            causal=causal,
-        )
-    else:
-        ang = fixed_attitude(geometry, t)
-    rot = ang.rotation_world_base
-    acc_world = imu_to_base_acceleration(
-        geometry, rot, accel_imu, ang.velocity_base, ang.acceleration_base
-    )
-    usable = contact[sl] & ~_after_touchdown(contact[sl], round(noise.touchdown_s / dt))
+    still = _still(contact[sl], velocity, accel_imu) if geometry.free_flyer else None
     same_attitude = prior is not None and (still is None or np.array_equal(still, prior[1]))
+    if same_attitude:  # the same inputs as before: the same attitude and acceleration
+        ang, acc_world = prior[3], prior[4]
+    else:
+        ang, acc_world = _attitude(signals, geometry, sl, still, dt, noise, causal)
+    rot = ang.rotation_world_base
+    usable = contact[sl] & ~_after_touchdown(contact[sl], round(noise.touchdown_s / dt))
     reuse = (prior[0], prior[2]) if same_attitude else None
     odo = leg_odometry(
         robot, geometry, position, velocity, rot, ang.velocity_base, usable, reuse=reuse
@@ -395,11 +382,36 @@ def _segment(
         causal=causal,
     )
     base_p = base_position(lin.velocity, dt, odo, geometry.axes_world)
+    made = (usable, still, odo, ang, acc_world)
     if modes.interval:  # velocities as means over the preceding period: v − a Δt/2 + j Δt²/6
         lin = replace(lin, velocity=lin.velocity - lin.acceleration * dt / 2 + lin.jerk * dt**2 / 6)
         ang = replace(ang, velocity_base=ang.velocity_base - ang.acceleration_base * dt / 2)
     _assemble(robot, geometry, ang, lin, base_p, sl, out)
-    return set(ang.notes), (usable, still, odo)
+    return set(ang.notes), made
+
+
+def _attitude(signals, geometry, sl, still, dt, noise, causal) -> tuple[AngularMotion, np.ndarray]:
+    """A segment's attitude (`angular_motion`, fixed for a prismatic base) and the world
+    acceleration of the base origin from the accelerometer."""
+    accel_imu = signals.imu_linear_acceleration[sl]
+    if geometry.free_flyer:
+        ang = angular_motion(
+            geometry,
+            signals.imu_angular_velocity[sl],
+            accel_imu,
+            None if signals.imu_orientation is None else signals.imu_orientation[sl],
+            still,
+            dt,
+            gyro_noise=noise.gyro,
+            jerk_noise=noise.angular_jerk,
+            causal=causal,
+        )
+    else:
+        ang = fixed_attitude(geometry, len(accel_imu))
+    acc_world = imu_to_base_acceleration(
+        geometry, ang.rotation_world_base, accel_imu, ang.velocity_base, ang.acceleration_base
+    )
+    return ang, acc_world
 
 
 def _smooth_joints(signals, robot, contact, sl, noise, modes, out, dt):
@@ -467,24 +479,22 @@ def _after_touchdown(contact: np.ndarray, window: int) -> np.ndarray:
 def _assemble(robot, geometry, ang, lin, base_p, sl, out) -> None:
     """Write one segment's base parts of q, v, a (pinocchio conventions) and their stds."""
     n = robot.n_base
-    base_q = base_p
-    if geometry.free_flyer:
+    q, v, a = out["q"][sl], out["v"][sl], out["a"][sl]
+    v_std, a_std = out["v_std"][sl], out["a_std"][sl]
+    if geometry.free_flyer:  # [linear, angular], both in the base frame
         rot = ang.rotation_world_base
-        base_q = np.concatenate([base_p, matrix_quaternion(rot)], axis=1)
-        v_lin = np.einsum("tji,tj->ti", rot, lin.velocity)  # R^T v_world
+        q[:, :3] = base_p
+        q[:, 3:7] = matrix_quaternion(rot)
+        v[:, :3] = np.einsum("tji,tj->ti", rot, lin.velocity)  # R^T v_world
         # pinocchio's spatial acceleration: R^T x_ddot - omega x v_lin (base frame).
-        a_lin = np.einsum("tji,tj->ti", rot, lin.acceleration) - np.cross(ang.velocity_base, v_lin)
-        base_v = np.concatenate([v_lin, ang.velocity_base], axis=1)
-        base_a = np.concatenate([a_lin, ang.acceleration_base], axis=1)
-        base_v_std = np.concatenate([lin.velocity_std, ang.velocity_std], axis=1)
-        base_a_std = np.concatenate([lin.acceleration_std, ang.acceleration_std], axis=1)
+        a[:, :3] = np.einsum("tji,tj->ti", rot, lin.acceleration)
+        a[:, :3] -= np.cross(ang.velocity_base, v[:, :3])
+        v[:, 3:6], a[:, 3:6] = ang.velocity_base, ang.acceleration_base
+        v_std[:, :3], v_std[:, 3:6] = lin.velocity_std, ang.velocity_std
+        a_std[:, :3], a_std[:, 3:6] = lin.acceleration_std, ang.acceleration_std
     else:
-        base_v, base_a = lin.velocity, lin.acceleration
-        base_v_std, base_a_std = lin.velocity_std, lin.acceleration_std
-    out["q"][sl][:, : robot.nq_base] = base_q
-    out["v"][sl][:, :n] = base_v
-    out["a"][sl][:, :n] = base_a
-    out["v_std"][sl][:, :n] = base_v_std[:, :n]
-    out["a_std"][sl][:, :n] = base_a_std[:, :n]
+        q[:, : robot.nq_base] = base_p
+        v[:, :n], a[:, :n] = lin.velocity, lin.acceleration
+        v_std[:, :n], a_std[:, :n] = lin.velocity_std[:, :n], lin.acceleration_std[:, :n]
     out["vel_world"][sl] = lin.velocity @ geometry.axes_world.T
     out["acc_world"][sl] = lin.acceleration @ geometry.axes_world.T

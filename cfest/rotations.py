@@ -41,20 +41,21 @@ def matrix_quaternion(rotation: np.ndarray) -> np.ndarray:
     trace = diagonal.sum(axis=1)
     choice = np.argmax(np.column_stack([diagonal, trace]), axis=1)
     q = np.empty((len(flat), 4))
+    # The trace case for every rotation (most, near the identity), then the others
+    q[:, 0] = flat[:, 2, 1] - flat[:, 1, 2]
+    q[:, 1] = flat[:, 0, 2] - flat[:, 2, 0]
+    q[:, 2] = flat[:, 1, 0] - flat[:, 0, 1]
+    q[:, 3] = 1.0 + trace
     for i in range(3):
-        rows = choice == i
+        rows = np.flatnonzero(choice == i)
+        if len(rows) == 0:
+            continue
         j, k = (i + 1) % 3, (i + 2) % 3
         r = flat[rows]
         q[rows, i] = 1.0 - trace[rows] + 2.0 * r[:, i, i]
         q[rows, j] = r[:, j, i] + r[:, i, j]
         q[rows, k] = r[:, k, i] + r[:, i, k]
         q[rows, 3] = r[:, k, j] - r[:, j, k]
-    rows = choice == 3
-    r = flat[rows]
-    q[rows, 0] = r[:, 2, 1] - r[:, 1, 2]
-    q[rows, 1] = r[:, 0, 2] - r[:, 2, 0]
-    q[rows, 2] = r[:, 1, 0] - r[:, 0, 1]
-    q[rows, 3] = 1.0 + trace[rows]
     q /= np.linalg.norm(q, axis=1, keepdims=True)
     return q.reshape((*m.shape[:-2], 4))
 

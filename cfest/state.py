@@ -36,10 +36,11 @@ class RobotState:
         base_linear_velocity_world: (T, 3) base origin velocity, world [m/s].
         segments: (S, 2) start/stop sample indices of the segments filtered apart.
         metadata: What the reconstruction did (models, noise figures, modes).
-        leg_odometry: Per segment start, what its base motion was fused from
+        base_sources: Per segment start, what its base motion was made from
             (`cfest.reconstruct`), so that a reconstruction recycling this state
-            computes leg odometry again only where the contacts changed; None
-            for states made otherwise.
+            computes leg odometry again only where the contacts changed, and the
+            attitude not at all where the still phases are the same; None for
+            states made otherwise.
     """
 
     stamp_ns: np.ndarray
@@ -53,7 +54,7 @@ class RobotState:
     a_std: np.ndarray | None = None
     segments: np.ndarray | None = None
     metadata: dict[str, Any] = field(default_factory=dict)
-    leg_odometry: dict[int, Any] | None = field(default=None, repr=False, compare=False)
+    base_sources: dict[int, Any] | None = field(default=None, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         t = len(self.stamp_ns)

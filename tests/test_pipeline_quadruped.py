@@ -45,3 +45,30 @@ def test_every_foot_lifts_and_the_estimate_follows(quadruped_run) -> None:
         assert contact[lifted][:, [k for k in range(4) if k != c]].all()
     fz = result.forces.total_force_world[:, 2]
     assert abs(np.median(fz) - robot.weight) < 0.01 * robot.weight
+
+
+@pytest.mark.parametrize("change", ["liftoff", "still"])
+def test_recycled_free_flyer_state_equals_a_fresh_one(quadruped_run, change) -> None:
+    """A second reconstruction recycling the first gives exactly the fresh one; with the
+    same still phases it takes the first's attitude and base acceleration as they were."""
+    from cfest.reconstruct import reconstruct_state
+
+    _, robot, result = quadruped_run
+    signals, refined = result.signals, result.state.contact
+    first_contact = refined.copy()
+    lifted = np.flatnonzero(~refined[:, 0])
+    first_contact[lifted[0] - 6 : lifted[0], 0] = False  # an earlier liftoff of one foot
+    if change == "still":  # all four feet down for 0.3 s more: a still phase longer
+        first_contact[lifted[0] : lifted[0] + 300] = True
+    first = reconstruct_state(signals, robot, first_contact)
+    recycled = reconstruct_state(signals, robot, refined, recycle=first)
+    fresh = reconstruct_state(signals, robot, refined)
+    assert recycled.q is first.q  # the arrays were reused
+    for name in ("q", "v", "a", "v_std", "a_std", "base_linear_velocity_world"):
+        assert np.array_equal(getattr(recycled, name), getattr(fresh, name), equal_nan=True), name
+    assert np.array_equal(
+        recycled.base_linear_acceleration_world, fresh.base_linear_acceleration_world
+    )
+    start = int(recycled.segments[0, 0])
+    attitude = recycled.base_sources[start][3], first.base_sources[start][3]
+    assert (attitude[0] is attitude[1]) == (change == "liftoff")

@@ -619,7 +619,8 @@ def test_recycled_state_equals_a_fresh_one(tiny, shift_touchdown):
     fresh = reconstruct_state(signals, robot, other)
     recycled = reconstruct_state(signals, robot, other, recycle=first)
     assert recycled.q is first.q  # the arrays were reused
-    for name in ("q", "v", "a", "v_std", "a_std", "base_linear_velocity_world"):
+    names = ("q", "v", "a", "v_std", "a_std")
+    for name in (*names, "base_linear_velocity_world", "base_linear_acceleration_world"):
         assert np.array_equal(getattr(recycled, name), getattr(fresh, name), equal_nan=True), name
     assert recycled.metadata == fresh.metadata
     assert not np.array_equal(fresh.v, reconstruct_state(signals, robot, contact).v)
