@@ -46,7 +46,7 @@ from cfest.base_motion import (
 )
 from cfest.errors import DataError, check_choice
 from cfest.joint_motion import JointMotion, joint_motion, touchdown_cuts
-from cfest.leg_odometry import base_position, fuse_linear, leg_odometry
+from cfest.leg_odometry import Odometry, base_position, fuse_linear, leg_odometry
 from cfest.model import RobotModel, columns
 from cfest.rotations import matrix_quaternion
 from cfest.signals import SignalSet
@@ -338,10 +338,21 @@ class _Modes:
     interval: bool
 
 
+@dataclass(frozen=True, slots=True)
+class BaseSources:
+    """What a segment's base motion was made from (`RobotState.base_sources`)."""
+
+    usable: np.ndarray  # (T, C) contacts the leg odometry used
+    still: np.ndarray | None  # (T,) still phases of the attitude filter; None: fixed attitude
+    odometry: Odometry
+    attitude: AngularMotion
+    acceleration_world: np.ndarray  # (T, 3) base origin, from the accelerometer
+
+
 def _segment(
     signals, robot, geometry: BaseGeometry, contact, sl, noise, modes, out, keep_joints: bool,
-    prior: tuple | None = None,
-) -> tuple[set[str], tuple]:  # fmt: skip
+    prior: BaseSources | None = None,
+) -> tuple[set[str], BaseSources]:  # fmt: skip
     """Reconstruct one segment into the `out` arrays; returns notes on the base, and
     what its base motion was made from (for a later `prior`).
 
@@ -359,14 +370,14 @@ def _segment(
         position, velocity = _smooth_joints(signals, robot, contact, sl, noise, modes, out, dt)
     accel_imu = signals.imu_linear_acceleration[sl]
     still = _still(contact[sl], velocity, accel_imu) if geometry.free_flyer else None
-    same_attitude = prior is not None and (still is None or np.array_equal(still, prior[1]))
+    same_attitude = prior is not None and (still is None or np.array_equal(still, prior.still))
     if same_attitude:  # the same inputs as before: the same attitude and acceleration
-        ang, acc_world = prior[3], prior[4]
+        ang, acc_world = prior.attitude, prior.acceleration_world
     else:
         ang, acc_world = _attitude(signals, geometry, sl, still, dt, noise, causal)
     rot = ang.rotation_world_base
     usable = contact[sl] & ~_after_touchdown(contact[sl], round(noise.touchdown_s / dt))
-    reuse = (prior[0], prior[2]) if same_attitude else None
+    reuse = (prior.usable, prior.odometry) if same_attitude else None
     odo = leg_odometry(
         robot, geometry, position, velocity, rot, ang.velocity_base, usable, reuse=reuse
     )
@@ -382,7 +393,7 @@ def _segment(
         causal=causal,
     )
     base_p = base_position(lin.velocity, dt, odo, geometry.axes_world)
-    made = (usable, still, odo, ang, acc_world)
+    made = BaseSources(usable, still, odo, ang, acc_world)
     if modes.interval:  # velocities as means over the preceding period: v − a Δt/2 + j Δt²/6
         lin = replace(lin, velocity=lin.velocity - lin.acceleration * dt / 2 + lin.jerk * dt**2 / 6)
         ang = replace(ang, velocity_base=ang.velocity_base - ang.acceleration_base * dt / 2)

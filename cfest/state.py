@@ -37,7 +37,7 @@ class RobotState:
         segments: (S, 2) start/stop sample indices of the segments filtered apart.
         metadata: What the reconstruction did (models, noise figures, modes).
         base_sources: Per segment start, what its base motion was made from
-            (`cfest.reconstruct`), so that a reconstruction recycling this state
+            (`cfest.reconstruct.BaseSources`), so that a reconstruction recycling this state
             computes leg odometry again only where the contacts changed, and the
             attitude not at all where the still phases are the same; None for
             states made otherwise.

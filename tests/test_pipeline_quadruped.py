@@ -70,5 +70,5 @@ def test_recycled_free_flyer_state_equals_a_fresh_one(quadruped_run, change) -> 
         recycled.base_linear_acceleration_world, fresh.base_linear_acceleration_world
     )
     start = int(recycled.segments[0, 0])
-    attitude = recycled.base_sources[start][3], first.base_sources[start][3]
+    attitude = recycled.base_sources[start].attitude, first.base_sources[start].attitude
     assert (attitude[0] is attitude[1]) == (change == "liftoff")
