@@ -25,7 +25,7 @@ only their RNEA base rows, kept as a diagnostic (and skipped with ``stance_only`
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, fields, replace
 from typing import Any
 
 import numpy as np
@@ -184,6 +184,7 @@ def estimate_forces(
     metadata: dict[str, Any] | None = None,
     workers: int | None = None,
     stance_only: bool = False,
+    previous: ForceEstimate | None = None,
 ) -> ForceEstimate:
     """Estimate contact forces with eq. (25) at every sample.
 
@@ -212,6 +213,11 @@ def estimate_forces(
             in flight the forces are 0 and the diagnostics NaN without the
             inverse dynamics being run (enough for
             `cfest.contact_state.refine_contact`, which reads stance samples).
+        previous: An estimate of this function from the same state, swing
+            accelerations and options, with another contact state. Eq. (25) is
+            solved again only at the samples whose contact differs, in this
+            process; the other samples keep their forces. Its arrays are taken
+            over: it must not be used afterwards.
 
     Returns:
         The estimate; the total wrench is taken about the base link origin. In
@@ -223,7 +229,10 @@ def estimate_forces(
     t = len(state)
     job = _Job(robot, state, contact, swing, split, friction, stance_only)
     count = default_workers(t) if workers is None else max(1, int(workers))
-    if count > 1:  # each process writes its range straight into the shared arrays
+    if previous is not None:
+        out = _solution_of(previous, t)
+        _solve_changed(job, np.flatnonzero((previous.contact != contact).any(axis=1)), out)
+    elif count > 1:  # each process writes its range straight into the shared arrays
         out = empty_solution(t, contact.shape[1], robot.n_base, empty=shared_empty)
 
         def solve(job: _Job, rows: slice, progress: Callable[[float], None] | None = None) -> None:
@@ -289,6 +298,48 @@ def _solve_into(
                 getattr(out, f.name)[sl][picked] = getattr(part, f.name)
         if progress is not None:
             progress((sl.stop - rows.start) / max(rows.stop - rows.start, 1))
+
+
+def _solution_of(forces: ForceEstimate, t: int) -> ContactSolution:
+    """The arrays of an estimate of `estimate_forces`, as the solution they were built from."""
+    diagnostics = forces.metadata.get("diagnostics")
+    if len(forces) != t or diagnostics is None:
+        raise DataError(
+            f"the previous estimate has {len(forces)} samples and "
+            f"{'' if diagnostics else 'no '}diagnostics; expected an estimate_forces "
+            f"result of {t} samples"
+        )
+    return ContactSolution(
+        force=forces.contact_force_world,
+        observable=forces.observable,
+        split_force=forces.split_force_world,
+        total_force=forces.total_force_world,
+        total_moment=forces.total_moment_world,
+        total_observable=diagnostics["total_observable"],
+        residual=diagnostics["fit_residual"],
+        generalized_force=diagnostics["generalized_force"],
+    )
+
+
+def _solve_changed(job: _Job, rows: np.ndarray, out: ContactSolution) -> None:
+    """Eq. (25) again at the samples `rows` (indices) only, written into `out`."""
+    if not len(rows):
+        return
+    state = job.state
+    picked = RobotState(
+        stamp_ns=state.stamp_ns[rows],
+        q=state.q[rows],
+        v=state.v[rows],
+        a=state.a[rows],
+        contact=job.contact[rows],
+        base_linear_acceleration_world=state.base_linear_acceleration_world[rows],
+        base_linear_velocity_world=state.base_linear_velocity_world[rows],
+    )
+    sub = replace(job, state=picked, contact=job.contact[rows], swing=job.swing[rows])
+    part = empty_solution(len(rows), job.contact.shape[1], job.robot.n_base)
+    _solve_into(sub, slice(0, len(rows)), part)
+    for f in fields(ContactSolution):
+        getattr(out, f.name)[rows] = getattr(part, f.name)
 
 
 def _flight_b(job: _Job, rows: np.ndarray, pool: Any) -> np.ndarray:

@@ -26,7 +26,7 @@ from cfest.errors import TOPIC_CUTOFF, DataError, UsageError, check_choice, clos
 from cfest.forces import ForceEstimate
 from cfest.logs import config_topics, read_log
 from cfest.model import RobotModel
-from cfest.reconstruct import reconstruct_state
+from cfest.reconstruct import reconstruct_state, same_filters
 from cfest.references import fused_acceleration, measured_acceleration, reference_acceleration
 from cfest.signals import SignalSet
 from cfest.state import RobotState
@@ -63,6 +63,9 @@ class EstimateOptions:
         references: Also read the channels the estimate does not use but scores
             and recordings show: force sensors, desired forces and ground truth.
             ``cfest estimate`` without ``--rrd`` leaves them unread.
+        refilter: Filter the state again with the refined contact state
+            whenever it differs from the first, not only when its touchdowns
+            (or a free-flying base's all-feet-down samples) do (see `run_estimate`).
     """
 
     method: Method = "paper"
@@ -74,6 +77,7 @@ class EstimateOptions:
     contact_source: ContactSource = "auto"
     salvage: bool = False
     references: bool = True
+    refilter: bool = False
 
     def __post_init__(self) -> None:
         """Check the options before any log is read: a long log takes seconds to read.
@@ -127,6 +131,17 @@ def run_estimate(
     or a schedule alone opens contact late and closes it early or late, and
     eq. (3) holds only while the foot is really loaded (EQUATIONS.md, traps).
 
+    The state is filtered again with the refined contact state only where that
+    sets up its filters differently (`cfest.reconstruct.same_filters`: other
+    touchdowns, or for a free-flying base other all-feet-down samples), or
+    with ``options.refilter``. Otherwise only the leg odometry would change,
+    at the stance ends that moved, and the first state is kept
+    (``result.state.contact`` is then the first contact state): eq. (25) is
+    solved again only at the samples whose contact changed. Where the first
+    state was kept, filtering again would have moved the total force by
+    3e-5 N at most on the bundled 0.5 m/s jog, and by 6e-4 N on the
+    10-minute benchmark jog (README, speed).
+
     With the paper's method, eq. (25) is solved only where some foot is in
     stance: in flight the forces are 0, and the inverse-dynamics diagnostics
     (``forces.metadata["diagnostics"]``, never written out) are NaN.
@@ -157,15 +172,20 @@ def run_estimate(
     partial = options.method == "paper"  # eq. (25) is solved at the stance samples only
     forces = _estimate(robot, signals, state, candidate, swing, options, report, partial)
     refined = refine_contact(candidate, forces, weight=robot.weight)
-    state_changes = not np.array_equal(refined, contact)  # the state was filtered with `contact`
-    if partial or state_changes or not np.array_equal(refined, candidate):
+    changed = not np.array_equal(refined, contact)  # the state was filtered with `contact`
+    if changed and (options.refilter or not same_filters(state, robot, refined)):
         del forces  # a long log's first estimate and state are let go before the second
-        if state_changes:  # into the first state's arrays, its joint motion kept if it can be
-            state = reconstruct_state(signals, robot, refined, recycle=state)
-            report("filter", 1.0)
-            if options.swing_acc != "reference":  # the commands alone do not depend on the state
-                swing = _swing_acceleration(signals, robot, state, options)
+        # into the first state's arrays, its joint motion kept if it can be
+        state = reconstruct_state(signals, robot, refined, recycle=state)
+        report("filter", 1.0)
+        if options.swing_acc != "reference":  # the commands alone do not depend on the state
+            swing = _swing_acceleration(signals, robot, state, options)
         forces = _estimate(robot, signals, state, refined, swing, options, report, partial)
+    elif not np.array_equal(refined, candidate):  # the same state: only the changed samples
+        previous = forces if partial else None  # the baselines solve every sample again
+        forces = _estimate(
+            robot, signals, state, refined, swing, options, report, partial, previous=previous
+        )
     forces = select_contacts(forces, options.contacts)
     if signals.segments is not None and len(signals.segments) > 1:
         notes.append(
@@ -306,7 +326,7 @@ def _swing_acceleration(signals, robot, state, options):
 
 
 def _estimate(
-    robot, signals, state, contact, swing, options, report, stance_only=False
+    robot, signals, state, contact, swing, options, report, stance_only=False, previous=None
 ) -> ForceEstimate:
     from cfest.baselines import estimate_forces_momentum, estimate_forces_torque
     from cfest.estimate import estimate_forces
@@ -325,6 +345,7 @@ def _estimate(
             swing.acceleration,
             metadata=swing.metadata,
             stance_only=stance_only,
+            previous=previous,
             **common,
         )
     if signals.joint_effort is None:

@@ -250,6 +250,27 @@ def reconstruct_state(
     )
 
 
+def same_filters(state: RobotState, robot: RobotModel, contact: np.ndarray) -> bool:
+    """Whether `contact` sets up the filters of `state` as the contact it was made with did.
+
+    That is: in each segment the same touchdowns (where the joint smoothers
+    restart) and, for a free-flying base, all feet down at the same samples
+    (which bound the attitude filter's still phases). A state made with
+    `contact` could then differ only in its leg odometry, at the samples
+    where a foot's stance begins or ends elsewhere.
+    """
+    contact = np.asarray(contact, dtype=bool)
+    if contact.shape != state.contact.shape:
+        return False
+    if robot.is_free_flyer and not np.array_equal(contact.all(axis=1), state.contact.all(axis=1)):
+        return False
+    segments = state.segments if state.segments is not None else np.array([[0, len(state)]])
+    return all(
+        touchdown_cuts(state.contact[a:b]) == touchdown_cuts(contact[a:b])
+        for a, b in np.asarray(segments, dtype=int)
+    )
+
+
 def _metadata(robot, noise, joint_model, causal, velocity_convention) -> dict:
     """What the reconstruction does, for ``RobotState.metadata`` (and to match a recycled state)."""
     return {

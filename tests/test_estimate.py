@@ -522,6 +522,46 @@ def test_worker_processes_equal_one_process(biped_jog_log, monkeypatch, stance_o
     assert np.array_equal(one.contact_force_world, three.contact_force_world, equal_nan=True)
 
 
+@pytest.mark.parametrize("stance_only", [False, True])
+def test_previous_estimate_solved_again_where_contact_changed(robot, stance_only) -> None:
+    """An estimate updated from one with another contact state equals a fresh one: the
+    samples whose contact changed (a foot lifted, a foot added, all lifted) are solved
+    again, the others keep their forces, and the arrays are the previous estimate's."""
+    rng = np.random.default_rng(7)
+    state, contact, _, _ = kkt_samples(robot, rng, 60)
+    swing = rng.standard_normal((60, len(robot.joint_names)))
+    other = contact.copy()
+    other[5:15, 0] = ~other[5:15, 0]  # one foot changed
+    other[20:25] = False  # flight
+    other[30:33] = True  # every foot down
+    kwargs = {"stance_only": stance_only}
+    first = estimate_forces(robot, state, contact, swing, **kwargs)
+    total, before = first.total_force_world, first.total_force_world.copy()
+    fresh = estimate_forces(robot, state, other, swing, **kwargs)
+    updated = estimate_forces(robot, state, other, swing, previous=first, **kwargs)
+    assert updated.total_force_world is total
+    assert np.array_equal(updated.contact, other)
+    for name in ("total_force_world", "total_moment_world", "split_force_world", "observable"):
+        np.testing.assert_allclose(getattr(updated, name), getattr(fresh, name), atol=1e-9)
+    np.testing.assert_allclose(updated.contact_force_world, fresh.contact_force_world, atol=1e-9)
+    for name in ("generalized_force", "fit_residual", "total_observable"):
+        np.testing.assert_allclose(
+            updated.metadata["diagnostics"][name], fresh.metadata["diagnostics"][name], atol=1e-9
+        )
+    assert np.abs(fresh.total_force_world[5:15] - before[5:15]).max() > 1e-3  # it did change
+    assert np.array_equal(fresh.total_force_world[40:], before[40:])
+
+
+def test_previous_estimate_of_another_length_is_an_error(tmp_path: Path) -> None:
+    robot = planar_biped(tmp_path)
+    state, contact, _, _ = kkt_samples(robot, np.random.default_rng(1), 10)
+    swing = np.zeros((10, len(robot.joint_names)))
+    first = estimate_forces(robot, state, contact, swing)
+    short = make_state(state.q[:6], state.v[:6], state.a[:6], contact[:6])
+    with pytest.raises(DataError, match="previous estimate has 10 samples"):
+        estimate_forces(robot, short, contact[:6], swing[:6], previous=first)
+
+
 def test_stance_joint_accelerations_equal_pinv(robot: RobotModel) -> None:
     """Eq. (3) from the compiled kernel equals ``-pinv(J_thetaC) (J_pC p'' + drift)`` per
     sample, with G = J_pC^T, on random states; straight knees included, which make a

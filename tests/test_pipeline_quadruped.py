@@ -54,7 +54,7 @@ def test_recycled_free_flyer_state_equals_a_fresh_one(quadruped_run, change) -> 
     from cfest.reconstruct import reconstruct_state
 
     _, robot, result = quadruped_run
-    signals, refined = result.signals, result.state.contact
+    signals, refined = result.signals, result.forces.contact
     first_contact = refined.copy()
     lifted = np.flatnonzero(~refined[:, 0])
     first_contact[lifted[0] - 6 : lifted[0], 0] = False  # an earlier liftoff of one foot

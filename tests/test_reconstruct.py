@@ -12,7 +12,7 @@ import pytest
 from cfest.config import parse_config
 from cfest.errors import DataError, ModelMismatch, UsageError
 from cfest.model import load_model
-from cfest.reconstruct import MIN_SEGMENT_SAMPLES, reconstruct_state
+from cfest.reconstruct import MIN_SEGMENT_SAMPLES, reconstruct_state, same_filters
 from cfest.signals import SignalSet
 
 THIGH, SHANK, RADIUS = 0.25, 0.25, 0.03
@@ -633,3 +633,38 @@ def test_mismatched_recycle_is_ignored(tiny):
     again = reconstruct_state(signals, robot, contact, recycle=first)
     assert again.q is not first.q
     assert np.array_equal(again.v, reconstruct_state(signals, robot, contact).v)
+
+
+def test_same_filters_only_where_touchdowns_and_still_phases_agree(tiny, solo):
+    """A moved liftoff sets up the same filters; a moved touchdown does not, nor, for a
+    free-flying base, another sample with every foot down."""
+    robot, signals, contact, _ = tiny
+    state = reconstruct_state(signals, robot, contact)
+    assert same_filters(state, robot, contact)
+    later_liftoff = contact.copy()
+    later_liftoff[1500:1509, 1] = False  # an earlier liftoff only
+    assert same_filters(state, robot, later_liftoff)
+    later_touchdown = contact.copy()
+    later_touchdown[1800:1807] = False  # both feet land later: the smoothers restart later
+    assert not same_filters(state, robot, later_touchdown)
+    assert not same_filters(state, robot, contact[:-1])
+
+    from cfest.state import RobotState
+
+    contact = _flight_contact(4000).repeat(2, axis=1)  # four feet, down but for a flight
+    t = len(contact)
+    state = RobotState(
+        stamp_ns=np.arange(t) * 1_000_000,
+        q=np.zeros((t, solo.nq)),
+        v=np.zeros((t, solo.nv)),
+        a=np.zeros((t, solo.nv)),
+        contact=contact,
+        base_linear_acceleration_world=np.zeros((t, 3)),
+        base_linear_velocity_world=np.zeros((t, 3)),
+    )
+    fewer = contact.copy()
+    fewer[1490:1500, 0] = False  # one foot lifts earlier: fewer samples with all four down
+    assert not same_filters(state, solo, fewer)
+    more = contact.copy()
+    more[1500:1510, 1] = True  # one foot lifts later: all four down as before
+    assert same_filters(state, solo, more)

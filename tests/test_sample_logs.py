@@ -63,6 +63,23 @@ def test_sample_jog_meets_the_estimator_targets(name: str) -> None:
             assert flat[f"{target}.{axis}.max_abs_pct"] <= 2.5, (target, axis)
 
 
+def test_keeping_the_first_state_matches_filtering_again() -> None:
+    """On the 0.5 m/s jog the refined contact moves only stance ends: the first state is
+    kept, and its forces are within 0.01 N of those of a state filtered again."""
+    import numpy as np
+
+    robot = load_model(load_config(BIPED))
+    log = SAMPLES / JOGS[0]
+    kept = run_estimate(log, robot, EstimateOptions(references=False))
+    again = run_estimate(log, robot, EstimateOptions(references=False, refilter=True))
+    assert np.array_equal(kept.forces.contact, again.forces.contact)
+    assert not np.array_equal(kept.state.contact, kept.forces.contact)  # the first state
+    assert np.array_equal(again.state.contact, again.forces.contact)  # filtered again
+    assert not np.array_equal(kept.state.v, again.state.v)
+    gap = np.abs(kept.forces.total_force_world - again.forces.total_force_world).max()
+    assert 0 < gap < 0.01, gap
+
+
 def test_the_readme_library_example_runs(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     """The README's "As a library" code runs as printed (from the repository's root) and
     writes the table it says, with the estimate's total force in it."""
