@@ -65,7 +65,7 @@ class EstimateOptions:
             ``cfest estimate`` without ``--rrd`` leaves them unread.
         refilter: Filter the state again with the refined contact state
             whenever it differs from the first, not only when its touchdowns
-            (or a free-flying base's all-feet-down samples) do (see `run_estimate`).
+            (or a free-flying base's still phases) do (see `run_estimate`).
     """
 
     method: Method = "paper"
@@ -133,7 +133,7 @@ def run_estimate(
 
     The state is filtered again with the refined contact state only where that
     sets up its filters differently (`cfest.reconstruct.same_filters`: other
-    touchdowns, or for a free-flying base other all-feet-down samples), or
+    touchdowns, or for a free-flying base other still phases), or
     with ``options.refilter``. Otherwise only the leg odometry would change,
     at the stance ends that moved, and the first state is kept
     (``result.state.contact`` is then the first contact state): eq. (25) is
@@ -173,7 +173,7 @@ def run_estimate(
     forces = _estimate(robot, signals, state, candidate, swing, options, report, partial)
     refined = refine_contact(candidate, forces, weight=robot.weight)
     changed = not np.array_equal(refined, contact)  # the state was filtered with `contact`
-    if changed and (options.refilter or not same_filters(state, robot, refined)):
+    if changed and (options.refilter or not same_filters(state, robot, refined, signals)):
         del forces  # a long log's first estimate and state are let go before the second
         # into the first state's arrays, its joint motion kept if it can be
         state = reconstruct_state(signals, robot, refined, recycle=state)

@@ -250,25 +250,45 @@ def reconstruct_state(
     )
 
 
-def same_filters(state: RobotState, robot: RobotModel, contact: np.ndarray) -> bool:
+def same_filters(
+    state: RobotState,
+    robot: RobotModel,
+    contact: np.ndarray,
+    signals: SignalSet | None = None,
+) -> bool:
     """Whether `contact` sets up the filters of `state` as the contact it was made with did.
 
     That is: in each segment the same touchdowns (where the joint smoothers
-    restart) and, for a free-flying base, all feet down at the same samples
-    (which bound the attitude filter's still phases). A state made with
-    `contact` could then differ only in its leg odometry, at the samples
-    where a foot's stance begins or ends elsewhere.
+    restart) and, for a free-flying base, the same still phases of the
+    attitude filter. Those are compared from all feet being down at the same
+    samples or, given the `signals` the state was made from, computed again
+    (a state with instant velocities and its `RobotState.base_sources`). A
+    state made with `contact` could then differ only in its leg odometry, at
+    the samples where a foot's stance begins or ends elsewhere.
     """
     contact = np.asarray(contact, dtype=bool)
     if contact.shape != state.contact.shape:
         return False
-    if robot.is_free_flyer and not np.array_equal(contact.all(axis=1), state.contact.all(axis=1)):
-        return False
     segments = state.segments if state.segments is not None else np.array([[0, len(state)]])
-    return all(
-        touchdown_cuts(state.contact[a:b]) == touchdown_cuts(contact[a:b])
-        for a, b in np.asarray(segments, dtype=int)
-    )
+    segments = [(int(a), int(b)) for a, b in np.asarray(segments, dtype=int)]
+    if not all(
+        touchdown_cuts(state.contact[a:b]) == touchdown_cuts(contact[a:b]) for a, b in segments
+    ):
+        return False
+    if not robot.is_free_flyer or np.array_equal(contact.all(axis=1), state.contact.all(axis=1)):
+        return True
+    sources = state.base_sources or {}
+    if signals is None or state.metadata.get("velocity_convention") != "instant":
+        return False  # the still phases' joint velocities are not the state's
+    for a, b in segments:
+        prior = sources.get(a)
+        if prior is None or prior.still is None:
+            return False
+        velocity = state.v[a:b][:, columns(robot.joint_idx_v)]  # as `_segment` read them
+        still = _still(contact[a:b], velocity, signals.imu_linear_acceleration[a:b])
+        if not np.array_equal(still, prior.still):
+            return False
+    return True
 
 
 def _metadata(robot, noise, joint_model, causal, velocity_convention) -> dict:

@@ -72,3 +72,30 @@ def test_recycled_free_flyer_state_equals_a_fresh_one(quadruped_run, change) -> 
     start = int(recycled.segments[0, 0])
     attitude = recycled.base_sources[start].attitude, first.base_sources[start].attitude
     assert (attitude[0] is attitude[1]) == (change == "liftoff")
+
+
+def test_same_filters_compares_the_still_phases(quadruped_run) -> None:
+    """For a free-flying base, a foot lifting earlier where all four were down keeps the
+    filters' set-up while the robot moved there (given the signals, the still phases are
+    computed again and equal), and not when it lifts during a still phase."""
+    from cfest.reconstruct import same_filters
+
+    _, robot, result = quadruped_run
+    state, signals = result.state, result.signals
+    contact = state.contact
+    still = state.base_sources[int(state.segments[0, 0])].still
+    moving, standing = [], []  # (foot, first and last sample it is lifted earlier)
+    for c in range(contact.shape[1]):
+        for k in np.flatnonzero(contact[:-1, c] & ~contact[1:, c]) + 1:
+            if contact[k - 5 : k].all() and not still[k - 5 : k].any():
+                moving.append((c, k - 5, k))
+            down = np.flatnonzero(~contact[:k].all(axis=1))  # all four down after its last
+            held = np.flatnonzero(still[:k] & (np.arange(k) > (down[-1] if len(down) else -1)))
+            if len(held):
+                standing.append((c, held[-1], k))
+    assert moving and standing
+    for (c, a, b), same in ((moving[0], True), (standing[0], False)):
+        earlier = contact.copy()
+        earlier[a:b, c] = False  # no new touchdown: the liftoff comes earlier
+        assert same_filters(state, robot, earlier, signals) is same
+        assert not same_filters(state, robot, earlier)  # all-feet-down samples alone differ
