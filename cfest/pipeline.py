@@ -314,7 +314,15 @@ def initial_contact(
     notes.append("contact state detected from foot kinematics (no switches used)")
     airborne = np.zeros((len(signals), len(robot.contact_frames)), dtype=bool)
     rough = reconstruct_state(signals, robot, airborne)
-    return detect_contact(robot, rough)
+    detected = detect_contact(robot, rough)
+    if not detected.any():
+        notes.append(
+            "foot kinematics found no foot in stance, so every force is 0: detection needs "
+            "feet still in the world, and with no contact known the base velocity comes from "
+            "the accelerometer alone, which misses a walking or jogging robot's speed; map the "
+            "contact switches (topics.contact_switches)"
+        )
+    return detected
 
 
 def _swing_acceleration(signals, robot, state, options):

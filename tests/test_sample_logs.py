@@ -80,6 +80,22 @@ def test_keeping_the_first_state_matches_filtering_again() -> None:
     assert 0 < gap < 0.01, gap
 
 
+def test_detection_that_finds_no_stance_says_so() -> None:
+    """Without switches, a jog's feet never look still (the accelerometer alone gives no
+    forward speed): the estimate is all zero, and a note says why and what to map."""
+    import numpy as np
+
+    robot = load_model(load_config(BIPED))
+    options = EstimateOptions(references=False, contact_source="detect")
+    result = run_estimate(SAMPLES / JOGS[1], robot, options)
+    assert not result.forces.contact.any()
+    assert np.all(result.forces.total_force_world == 0)
+    assert any("found no foot in stance" in note for note in result.notes), result.notes
+    standing = run_estimate(SAMPLES / "bob_double_stance.mcap", robot, options)
+    assert standing.forces.contact.any()  # some stance found: no such note
+    assert not any("found no foot in stance" in note for note in standing.notes)
+
+
 def test_the_readme_library_example_runs(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     """The README's "As a library" code runs as printed (from the repository's root) and
     writes the table it says, with the estimate's total force in it."""
