@@ -219,9 +219,7 @@ def reconstruct_state(
             skipped.append([int(start), int(stop)])
             continue
         sl = slice(int(start), int(stop))
-        same = recycle is not None and touchdown_cuts(recycle.contact[sl]) == touchdown_cuts(
-            contact[sl]
-        )
+        same = recycle is not None and _same_touchdowns(recycle.contact, contact, sl)
         prior = earlier.get(sl.start) if same else None
         found, sources[sl.start] = _segment(
             signals, robot, geometry, contact, sl, noise, modes, out, same, prior
@@ -271,9 +269,7 @@ def same_filters(
         return False
     segments = state.segments if state.segments is not None else np.array([[0, len(state)]])
     segments = [(int(a), int(b)) for a, b in np.asarray(segments, dtype=int)]
-    if not all(
-        touchdown_cuts(state.contact[a:b]) == touchdown_cuts(contact[a:b]) for a, b in segments
-    ):
+    if not all(_same_touchdowns(state.contact, contact, slice(a, b)) for a, b in segments):
         return False
     if not robot.is_free_flyer or np.array_equal(contact.all(axis=1), state.contact.all(axis=1)):
         return True
@@ -289,6 +285,11 @@ def same_filters(
         if not np.array_equal(still, prior.still):
             return False
     return True
+
+
+def _same_touchdowns(first: np.ndarray, second: np.ndarray, sl: slice) -> bool:
+    """Whether two contact states restart a segment's joint smoothers at the same samples."""
+    return touchdown_cuts(first[sl]) == touchdown_cuts(second[sl])
 
 
 def _metadata(robot, noise, joint_model, causal, velocity_convention) -> dict:
